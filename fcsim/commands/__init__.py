@@ -1,0 +1,5 @@
+"""Subcommands of `fcsim`. Each module has `register(subparsers)`, which adds its parser and sets `run`."""
+
+from fcsim.commands import hover
+
+SUBCOMMANDS = [hover]

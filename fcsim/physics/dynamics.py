@@ -1,0 +1,246 @@
+"""Quadrotor rigid-body dynamics, motor lag, ground contact: pure numba functions, fixed-step RK4.
+
+State vector x (17,): position p (0:3, m, world), velocity v (3:6, m/s, world), attitude quaternion q
+(6:10, (w,x,y,z) body->world), body rate omega (10:13, rad/s, body FLU), rotor thrust states F (13:17, N,
+the thrust each rotor's motor is producing before propeller effectiveness lambda_i is applied).
+
+Equations (physics.md section 2), world z up:
+    m pdd = R e3 sum(lambda_i F_i) - m g e3 + f_contact + f_drag
+    I wd + w x (I w + h_P) = tau,  h_P = Ipzz * sum(s_i Omega_i) e3 over rotors with a propeller
+    tau = (l(F2-F4), l(F3-F1), k_d(F1-F2+F3-F4) - gamma r) + tau_contact  (F_i already scaled by lambda_i)
+Motor lag, exact: F <- c F + (1-c) F_cmd with c = exp(-dt/sigma). No wall-clock reads here.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from firmware_py.airframe import GRAVITY, Airframe
+
+STATE_SIZE = 17
+P, V, Q, W, F = slice(0, 3), slice(3, 6), slice(6, 10), slice(10, 13), slice(13, 17)
+
+# Parameter vector layout (float64) for the jitted functions.
+(
+    K_MASS,
+    K_ARM,
+    K_IPZZ,
+    K_KT,
+    K_KD,
+    K_GAMMA,
+    K_SIGMA,
+    K_FMIN,
+    K_FMAX,
+    K_LEG,
+    K_GROUND_K,
+    K_GROUND_C,
+    K_MU,
+    K_DRAG,
+    K_GRAVITY,
+) = range(15)
+K_INERTIA = 15  # 9 entries, row-major
+K_INERTIA_INV = 24  # 9 entries
+PARAM_SIZE = 33
+
+GROUND_STIFFNESS_N_M = 4000.0  # per foot
+GROUND_DAMPING_N_S_M = 40.0  # per foot
+GROUND_FRICTION = 0.6  # Coulomb coefficient
+FRICTION_SMOOTHING_M_S = 0.01  # regularises Coulomb friction near zero slip speed
+
+
+def pack_params(airframe: Airframe, drag_n_s_m: float = 0.0) -> np.ndarray:
+    """Parameter vector for the jitted dynamics. drag_n_s_m: linear air drag on the relative wind (N s/m)."""
+    k = np.zeros(PARAM_SIZE)
+    k[K_MASS] = airframe.mass_kg
+    k[K_ARM] = airframe.arm_length_m
+    k[K_IPZZ] = airframe.propeller_inertia_zz_kg_m2
+    k[K_KT] = airframe.thrust_coefficient_n_s2
+    k[K_KD] = airframe.torque_coefficient_m
+    k[K_GAMMA] = airframe.yaw_drag_n_m_s
+    k[K_SIGMA] = airframe.motor_time_constant_s
+    k[K_FMIN] = airframe.thrust_min_n
+    k[K_FMAX] = airframe.thrust_max_n
+    k[K_LEG] = airframe.leg_height_m
+    k[K_GROUND_K] = GROUND_STIFFNESS_N_M
+    k[K_GROUND_C] = GROUND_DAMPING_N_S_M
+    k[K_MU] = GROUND_FRICTION
+    k[K_DRAG] = drag_n_s_m
+    k[K_GRAVITY] = GRAVITY
+    k[K_INERTIA : K_INERTIA + 9] = airframe.inertia_kg_m2.ravel()
+    k[K_INERTIA_INV : K_INERTIA_INV + 9] = np.linalg.inv(airframe.inertia_kg_m2).ravel()
+    return k
+
+
+@njit(cache=True)
+def rotation_matrix(q: np.ndarray) -> np.ndarray:
+    """Body->world rotation matrix of a unit quaternion (w, x, y, z)."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    R = np.empty((3, 3))
+    R[0, 0] = 1 - 2 * (y * y + z * z)
+    R[0, 1] = 2 * (x * y - w * z)
+    R[0, 2] = 2 * (x * z + w * y)
+    R[1, 0] = 2 * (x * y + w * z)
+    R[1, 1] = 1 - 2 * (x * x + z * z)
+    R[1, 2] = 2 * (y * z - w * x)
+    R[2, 0] = 2 * (x * z - w * y)
+    R[2, 1] = 2 * (y * z + w * x)
+    R[2, 2] = 1 - 2 * (x * x + y * y)
+    return R
+
+
+@njit(cache=True)
+def foot_position_body(i: int, k: np.ndarray) -> np.ndarray:
+    """Foot i (under rotor i) in body axes, m."""
+    ell = k[K_ARM]
+    r = np.zeros(3)
+    if i == 0:
+        r[0] = ell
+    elif i == 1:
+        r[1] = ell
+    elif i == 2:
+        r[0] = -ell
+    else:
+        r[1] = -ell
+    r[2] = -k[K_LEG]
+    return r
+
+
+@njit(cache=True)
+def derivative(x: np.ndarray, thrust: np.ndarray, lam: np.ndarray, k: np.ndarray, wind: np.ndarray) -> np.ndarray:
+    """dx/dt for the rigid body (rotor states are advanced separately, exactly). thrust: F_i (N), lam: lambda_i."""
+    dx = np.zeros(STATE_SIZE)
+    q = x[6:10]
+    R = rotation_matrix(q)
+    wx, wy, wz = x[10], x[11], x[12]
+    m = k[K_MASS]
+    ell = k[K_ARM]
+    kd = k[K_KD]
+
+    f1 = lam[0] * thrust[0]
+    f2 = lam[1] * thrust[1]
+    f3 = lam[2] * thrust[2]
+    f4 = lam[3] * thrust[3]
+    total = f1 + f2 + f3 + f4
+
+    # Propeller angular momentum (only rotors that still carry a propeller), signed speeds s = (-1, 1, -1, 1).
+    omega_sum = 0.0
+    for i in range(4):
+        if lam[i] > 0.0:
+            s = -1.0 if i % 2 == 0 else 1.0
+            omega_sum += s * math.sqrt(max(thrust[i], 0.0) / k[K_KT])
+    hz = k[K_IPZZ] * omega_sum
+
+    force = np.zeros(3)
+    for j in range(3):
+        force[j] = R[j, 2] * total - k[K_DRAG] * (x[3 + j] - wind[j])
+    force[2] -= m * k[K_GRAVITY]
+
+    tau = np.zeros(3)
+    tau[0] = ell * (f2 - f4)
+    tau[1] = ell * (f3 - f1)
+    tau[2] = kd * (f1 - f2 + f3 - f4) - k[K_GAMMA] * wz
+
+    # Ground contact: spring-damper feet with regularised Coulomb friction.
+    for i in range(4):
+        rb = foot_position_body(i, k)
+        depth = -(x[2] + R[2, 0] * rb[0] + R[2, 1] * rb[1] + R[2, 2] * rb[2])
+        if depth > 0.0:
+            # foot velocity in world: v + R (w x rb)
+            cx = wy * rb[2] - wz * rb[1]
+            cy = wz * rb[0] - wx * rb[2]
+            cz = wx * rb[1] - wy * rb[0]
+            fv = np.empty(3)
+            for j in range(3):
+                fv[j] = x[3 + j] + R[j, 0] * cx + R[j, 1] * cy + R[j, 2] * cz
+            normal = k[K_GROUND_K] * depth - k[K_GROUND_C] * fv[2]
+            if normal > 0.0:
+                slip = math.sqrt(fv[0] * fv[0] + fv[1] * fv[1] + FRICTION_SMOOTHING_M_S**2)
+                fw = np.array([-k[K_MU] * normal * fv[0] / slip, -k[K_MU] * normal * fv[1] / slip, normal])
+                for j in range(3):
+                    force[j] += fw[j]
+                # torque in body axes: rb x (R^T fw)
+                fb = np.empty(3)
+                for j in range(3):
+                    fb[j] = R[0, j] * fw[0] + R[1, j] * fw[1] + R[2, j] * fw[2]
+                tau[0] += rb[1] * fb[2] - rb[2] * fb[1]
+                tau[1] += rb[2] * fb[0] - rb[0] * fb[2]
+                tau[2] += rb[0] * fb[1] - rb[1] * fb[0]
+
+    for j in range(3):
+        dx[j] = x[3 + j]
+        dx[3 + j] = force[j] / m
+
+    # Quaternion kinematics: qd = 0.5 q (x) (0, w)
+    qw, qx, qy, qz = q[0], q[1], q[2], q[3]
+    dx[6] = 0.5 * (-qx * wx - qy * wy - qz * wz)
+    dx[7] = 0.5 * (qw * wx + qy * wz - qz * wy)
+    dx[8] = 0.5 * (qw * wy - qx * wz + qz * wx)
+    dx[9] = 0.5 * (qw * wz + qx * wy - qy * wx)
+
+    # Euler: I wd = tau - w x (I w + h)
+    inertia = k[K_INERTIA : K_INERTIA + 9]
+    inv = k[K_INERTIA_INV : K_INERTIA_INV + 9]
+    hx = inertia[0] * wx + inertia[1] * wy + inertia[2] * wz
+    hy = inertia[3] * wx + inertia[4] * wy + inertia[5] * wz
+    hzz = inertia[6] * wx + inertia[7] * wy + inertia[8] * wz + hz
+    rhs0 = tau[0] - (wy * hzz - wz * hy)
+    rhs1 = tau[1] - (wz * hx - wx * hzz)
+    rhs2 = tau[2] - (wx * hy - wy * hx)
+    dx[10] = inv[0] * rhs0 + inv[1] * rhs1 + inv[2] * rhs2
+    dx[11] = inv[3] * rhs0 + inv[4] * rhs1 + inv[5] * rhs2
+    dx[12] = inv[6] * rhs0 + inv[7] * rhs1 + inv[8] * rhs2
+    return dx
+
+
+@njit(cache=True)
+def motor_command_limits(cmd: np.ndarray, k: np.ndarray) -> np.ndarray:
+    """What the ESCs make of a thrust command (N): <= 0 or NaN stops the rotor; otherwise clipped to [Fmin, Fmax]."""
+    out = np.zeros(4)
+    for i in range(4):
+        c = cmd[i]
+        if c > 0.0:
+            out[i] = min(max(c, k[K_FMIN]), k[K_FMAX])
+    return out
+
+
+@njit(cache=True)
+def integrate(
+    x: np.ndarray, cmd: np.ndarray, lam: np.ndarray, k: np.ndarray, wind: np.ndarray, dt: float, steps: int
+) -> None:
+    """Advance x in place by `steps` RK4 steps of dt seconds with the thrust command (N) held.
+
+    Within a step the rotor thrusts are held at their start-of-step values; after it they move exactly
+    along the first-order lag toward the (limited) command.
+    """
+    target = motor_command_limits(cmd, k)
+    c = math.exp(-dt / k[K_SIGMA])
+    thrust = np.empty(4)
+    for _ in range(steps):
+        for i in range(4):
+            thrust[i] = x[13 + i]
+        k1 = derivative(x, thrust, lam, k, wind)
+        k2 = derivative(x + 0.5 * dt * k1, thrust, lam, k, wind)
+        k3 = derivative(x + 0.5 * dt * k2, thrust, lam, k, wind)
+        k4 = derivative(x + dt * k3, thrust, lam, k, wind)
+        for j in range(13):
+            x[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+        norm = math.sqrt(x[6] ** 2 + x[7] ** 2 + x[8] ** 2 + x[9] ** 2)
+        for j in range(6, 10):
+            x[j] /= norm
+        for i in range(4):
+            x[13 + i] = c * x[13 + i] + (1.0 - c) * target[i]
+
+
+@njit(cache=True)
+def lowest_foot_height(x: np.ndarray, k: np.ndarray) -> float:
+    """Height of the lowest foot above the ground plane z = 0 (m); negative while compressing the ground."""
+    R = rotation_matrix(x[6:10])
+    lowest = 1e9
+    for i in range(4):
+        rb = foot_position_body(i, k)
+        h = x[2] + R[2, 0] * rb[0] + R[2, 1] * rb[1] + R[2, 2] * rb[2]
+        lowest = min(lowest, h)
+    return lowest

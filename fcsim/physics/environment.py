@@ -1,0 +1,57 @@
+"""Wind and sensor-noise settings, and the seeded random processes behind them."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Wind:
+    """Constant wind plus Ornstein-Uhlenbeck gusts, world frame (m/s). Acts through linear drag (N s/m)."""
+
+    mean_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    gust_std_m_s: float = 0.0  # stationary standard deviation of each gust component
+    gust_time_constant_s: float = 1.0
+    drag_n_s_m: float = 0.0  # linear drag coefficient on the air-relative velocity
+
+
+@dataclass(frozen=True)
+class SensorNoise:
+    """One-sigma white noise added to each sensor frame (SI units)."""
+
+    position_m: float = 0.0
+    velocity_m_s: float = 0.0
+    attitude_rad: float = 0.0  # small random rotation about each body axis
+    gyro_rad_s: float = 0.0
+    accel_m_s2: float = 0.0
+
+    @property
+    def enabled(self) -> bool:
+        return any(v > 0 for v in (self.position_m, self.velocity_m_s, self.attitude_rad, self.gyro_rad_s,
+                                   self.accel_m_s2))
+
+
+NO_NOISE = SensorNoise()
+# A motion-capture / good-EKF level of noise, the default for scenarios.
+TYPICAL_NOISE = SensorNoise(position_m=0.002, velocity_m_s=0.005, attitude_rad=0.002, gyro_rad_s=0.005,
+                            accel_m_s2=0.05)
+
+
+@dataclass
+class GustProcess:
+    """Seeded first-order Gauss-Markov gust velocity (m/s, world), advanced in steps of dt."""
+
+    wind: Wind
+    rng: np.random.Generator
+    state: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+    def advance(self, dt: float) -> np.ndarray:
+        """Wind velocity (m/s, world) for the next dt seconds."""
+        w = self.wind
+        if w.gust_std_m_s > 0:
+            a = math.exp(-dt / w.gust_time_constant_s)
+            self.state = a * self.state + w.gust_std_m_s * math.sqrt(1 - a * a) * self.rng.standard_normal(3)
+        return np.asarray(w.mean_m_s, dtype=float) + self.state

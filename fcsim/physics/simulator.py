@@ -1,0 +1,162 @@
+"""The simulated vehicle: state, propeller failures, wind, sensors, touchdown records.
+
+The simulator advances by whole flight-controller periods; inside, the jitted RK4 runs at the physics rate
+(default 1 kHz). It reads no clock: time is the step count times dt.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from fcsim.physics import dynamics as dyn
+from fcsim.physics.environment import NO_NOISE, GustProcess, SensorNoise, Wind
+from firmware_py.airframe import Airframe
+from firmware_py.frames import SensorFrame
+
+PHYSICS_RATE_HZ = 1000
+
+
+@dataclass(frozen=True)
+class Touchdown:
+    """First ground contact after being airborne."""
+
+    time_s: float
+    vertical_speed_m_s: float  # downward speed at contact (positive = descending)
+    horizontal_speed_m_s: float
+    attitude: tuple[float, float, float, float]  # quaternion (w, x, y, z) at contact
+    body_z_tilt_deg: float  # angle between body z and world z
+
+
+def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product a (x) b of quaternions (w, x, y, z)."""
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return np.array([
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+    ])
+
+
+class Simulator:
+    """A quadrotor in the world. State layout: see fcsim.physics.dynamics."""
+
+    def __init__(
+        self,
+        airframe: Airframe,
+        *,
+        seed: int = 0,
+        wind: Wind | None = None,
+        noise: SensorNoise = NO_NOISE,
+        physics_rate_hz: int = PHYSICS_RATE_HZ,
+    ) -> None:
+        self.airframe = airframe
+        self.wind = wind or Wind()
+        self.noise = noise
+        self.dt = 1.0 / physics_rate_hz
+        self.params = dyn.pack_params(airframe, self.wind.drag_n_s_m)
+        rng = np.random.default_rng(seed)
+        self._sensor_rng = np.random.default_rng(rng.integers(2**63))
+        self._gusts = GustProcess(self.wind, np.random.default_rng(rng.integers(2**63)))
+        self.state = np.zeros(dyn.STATE_SIZE)
+        self.state[6] = 1.0
+        self.effectiveness = np.ones(4)  # lambda_i: 1 healthy, 0 propeller lost
+        self.steps = 0
+        self.touchdowns: list[Touchdown] = []
+        self._airborne = False
+        self._last_cmd = np.zeros(4)
+        self._wind = np.asarray(self.wind.mean_m_s, dtype=float)
+        self.place_on_ground()
+
+    # --- set-up -----------------------------------------------------------------------------------------
+    def place_on_ground(self, x: float = 0.0, y: float = 0.0) -> None:
+        """Rest level on the ground, rotors stopped."""
+        a = self.airframe
+        sag = a.weight_n / (4 * dyn.GROUND_STIFFNESS_N_M)
+        self.state[:] = 0.0
+        self.state[0:3] = (x, y, a.leg_height_m - sag)
+        self.state[6] = 1.0
+        self._airborne = False
+
+    def place_in_hover(self, position_m: tuple[float, float, float]) -> None:
+        """Level, at rest, rotors at hover thrust (all rotors healthy)."""
+        self.state[:] = 0.0
+        self.state[0:3] = position_m
+        self.state[6] = 1.0
+        self.state[13:17] = self.airframe.weight_n / 4
+        self._airborne = True
+
+    # --- failures -----------------------------------------------------------------------------------------
+    def set_effectiveness(self, rotor: int, value: float) -> None:
+        """Set propeller effectiveness lambda of rotor 1..4 (0 = lost, 1 = healthy), from now on."""
+        if rotor not in (1, 2, 3, 4):
+            raise ValueError(f"rotor must be 1..4, got {rotor}")
+        if not (0.0 <= value <= 1.0) or math.isnan(value):
+            raise ValueError(f"effectiveness must be within [0, 1], got {value}")
+        self.effectiveness[rotor - 1] = value
+
+    # --- time ---------------------------------------------------------------------------------------------
+    @property
+    def time_s(self) -> float:
+        return self.steps * self.dt
+
+    def advance(self, thrust_cmd_n: np.ndarray, duration_s: float) -> None:
+        """Hold the rotor thrust command (N, 0 = stop) for duration_s (a whole number of physics steps)."""
+        steps = int(round(duration_s / self.dt))
+        self._last_cmd = np.asarray(thrust_cmd_n, dtype=float)
+        self._wind = self._gusts.advance(steps * self.dt)
+        dyn.integrate(self.state, self._last_cmd, self.effectiveness, self.params, self._wind, self.dt, steps)
+        self.steps += steps
+        self._record_contact()
+
+    def _record_contact(self) -> None:
+        height = dyn.lowest_foot_height(self.state, self.params)
+        if height > 0.01:
+            self._airborne = True
+        elif height <= 0.0 and self._airborne:
+            self._airborne = False
+            v = self.state[3:6]
+            R = dyn.rotation_matrix(self.state[6:10])
+            tilt = math.degrees(math.acos(max(-1.0, min(1.0, R[2, 2]))))
+            self.touchdowns.append(Touchdown(self.time_s, -float(v[2]), float(math.hypot(v[0], v[1])),
+                                             tuple(float(c) for c in self.state[6:10]), tilt))
+
+    # --- observation --------------------------------------------------------------------------------------
+    @property
+    def on_ground(self) -> bool:
+        return dyn.lowest_foot_height(self.state, self.params) <= 0.0
+
+    def rotor_thrust_n(self) -> np.ndarray:
+        """Thrust each rotor produces now, after propeller effectiveness (N)."""
+        return self.state[13:17] * self.effectiveness
+
+    def specific_force_body(self) -> np.ndarray:
+        """Accelerometer truth: (acceleration + g e3) in body axes (m/s^2), contact and drag included."""
+        thrust = self.state[13:17].copy()
+        dx = dyn.derivative(self.state, thrust, self.effectiveness, self.params, self._wind)
+        R = dyn.rotation_matrix(self.state[6:10])
+        accel = dx[3:6].copy()
+        accel[2] += self.params[dyn.K_GRAVITY]
+        return R.T @ accel
+
+    def sensor_frame(self, seq: int) -> SensorFrame:
+        """Noisy measurements of the current state (the flight controller's only view of it)."""
+        s = self.state
+        noise = self.noise
+        pos, vel, quat, rate = s[0:3].copy(), s[3:6].copy(), s[6:10].copy(), s[10:13].copy()
+        accel = self.specific_force_body()
+        if noise.enabled:
+            n = self._sensor_rng.standard_normal(15)
+            pos += noise.position_m * n[0:3]
+            vel += noise.velocity_m_s * n[3:6]
+            half = 0.5 * noise.attitude_rad * n[6:9]
+            quat = quat_multiply(quat, np.array([1.0, half[0], half[1], half[2]]))
+            quat /= np.linalg.norm(quat)
+            rate += noise.gyro_rad_s * n[9:12]
+            accel = accel + noise.accel_m_s2 * n[12:15]
+        speeds = np.sqrt(np.maximum(s[13:17], 0.0) / self.airframe.thrust_coefficient_n_s2)
+        return SensorFrame(seq, self.time_s, pos, vel, quat, rate, accel, speeds)

@@ -1,0 +1,35 @@
+"""Frames exchanged between the physics process and the flight controller.
+
+World frame W: x north, y west, z up (gravity -g e3). Body frame B: FLU, origin at the centre of mass.
+Quaternions are (w, x, y, z), body -> world. MAVLink's NED/FRD appear only at the MAVLink edge
+(both are W/B rotated by 180 degrees about x).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class SensorFrame:
+    """What the flight controller sees at one tick (noisy, as from an EKF and IMU)."""
+
+    seq: int  # tick counter
+    time_s: float  # sim time, s
+    position_m: np.ndarray  # (3,) m, world
+    velocity_m_s: np.ndarray  # (3,) m/s, world
+    attitude: np.ndarray  # (4,) quaternion (w, x, y, z), body -> world
+    angular_rate_rad_s: np.ndarray  # (3,) rad/s, body (gyro)
+    specific_force_m_s2: np.ndarray  # (3,) m/s^2, body (accelerometer)
+    rotor_speed_rad_s: np.ndarray  # (4,) rad/s, |Omega_i| from ESC telemetry
+
+
+@dataclass
+class ActuatorFrame:
+    """The flight controller's rotor commands for one tick."""
+
+    seq: int  # answers the SensorFrame with this seq
+    thrust_cmd_n: np.ndarray = field(default_factory=lambda: np.zeros(4))  # (4,) N per rotor; 0 = stopped
+    armed: bool = False
