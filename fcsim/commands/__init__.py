@@ -1,5 +1,5 @@
 """Subcommands of `fcsim`. Each module has `register(subparsers)`, which adds its parser and sets `run`."""
 
-from fcsim.commands import hover
+from fcsim.commands import bifilar, hover, paper, scenario
 
-SUBCOMMANDS = [hover]
+SUBCOMMANDS = [scenario, paper, hover, bifilar]
