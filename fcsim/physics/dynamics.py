@@ -109,8 +109,13 @@ def foot_position_body(i: int, k: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
-def derivative(x: np.ndarray, thrust: np.ndarray, lam: np.ndarray, k: np.ndarray, wind: np.ndarray) -> np.ndarray:
-    """dx/dt for the rigid body (rotor states are advanced separately, exactly). thrust: F_i (N), lam: lambda_i."""
+def derivative(
+    x: np.ndarray, thrust: np.ndarray, lam: np.ndarray, k: np.ndarray, wind: np.ndarray
+) -> np.ndarray:
+    """dx/dt for the rigid body (rotor states are advanced separately, exactly).
+
+    thrust: F_i (N), lam: lambda_i, wind: air velocity (m/s, world).
+    """
     dx = np.zeros(STATE_SIZE)
     q = x[6:10]
     R = rotation_matrix(q)
@@ -197,13 +202,36 @@ def derivative(x: np.ndarray, thrust: np.ndarray, lam: np.ndarray, k: np.ndarray
 
 @njit(cache=True)
 def motor_command_limits(cmd: np.ndarray, k: np.ndarray) -> np.ndarray:
-    """What the ESCs make of a thrust command (N): <= 0 or NaN stops the rotor; otherwise clipped to [Fmin, Fmax]."""
+    """What the ESCs make of a thrust command (N).
+
+    <= 0 or NaN stops the rotor; otherwise clipped to [Fmin, Fmax].
+    """
     out = np.zeros(4)
     for i in range(4):
         c = cmd[i]
         if c > 0.0:
             out[i] = min(max(c, k[K_FMIN]), k[K_FMAX])
     return out
+
+
+@njit(cache=True)
+def _rk4_step(
+    x: np.ndarray, target: np.ndarray, c: float, lam: np.ndarray, k: np.ndarray, wind: np.ndarray, dt: float
+) -> None:
+    """One RK4 step of dt seconds in place: rigid body with the rotor thrusts held at their start-of-step
+    values, then the rotor states moved exactly along the first-order lag (c = exp(-dt/sigma)) to `target`."""
+    thrust = x[13:17].copy()
+    k1 = derivative(x, thrust, lam, k, wind)
+    k2 = derivative(x + 0.5 * dt * k1, thrust, lam, k, wind)
+    k3 = derivative(x + 0.5 * dt * k2, thrust, lam, k, wind)
+    k4 = derivative(x + dt * k3, thrust, lam, k, wind)
+    for j in range(13):
+        x[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+    norm = math.sqrt(x[6] ** 2 + x[7] ** 2 + x[8] ** 2 + x[9] ** 2)
+    for j in range(6, 10):
+        x[j] /= norm
+    for i in range(4):
+        x[13 + i] = c * x[13 + i] + (1.0 - c) * target[i]
 
 
 @njit(cache=True)
@@ -217,21 +245,46 @@ def integrate(
     """
     target = motor_command_limits(cmd, k)
     c = math.exp(-dt / k[K_SIGMA])
-    thrust = np.empty(4)
     for _ in range(steps):
-        for i in range(4):
-            thrust[i] = x[13 + i]
-        k1 = derivative(x, thrust, lam, k, wind)
-        k2 = derivative(x + 0.5 * dt * k1, thrust, lam, k, wind)
-        k3 = derivative(x + 0.5 * dt * k2, thrust, lam, k, wind)
-        k4 = derivative(x + dt * k3, thrust, lam, k, wind)
-        for j in range(13):
-            x[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
-        norm = math.sqrt(x[6] ** 2 + x[7] ** 2 + x[8] ** 2 + x[9] ** 2)
-        for j in range(6, 10):
-            x[j] /= norm
-        for i in range(4):
-            x[13 + i] = c * x[13 + i] + (1.0 - c) * target[i]
+        _rk4_step(x, target, c, lam, k, wind, dt)
+
+
+# The lowest foot must rise this high (m) before the next ground contact counts as a touchdown.
+AIRBORNE_HEIGHT_M = 0.01
+
+
+@njit(cache=True)
+def integrate_until_touchdown(
+    x: np.ndarray,
+    cmd: np.ndarray,
+    lam: np.ndarray,
+    k: np.ndarray,
+    wind: np.ndarray,
+    dt: float,
+    steps: int,
+    airborne: bool,
+    before: np.ndarray,
+) -> tuple[int, bool, bool]:
+    """As `integrate`, but stop after the step in which a touchdown happens.
+
+    airborne: whether the vehicle counts as airborne at the start (it becomes so once the lowest foot is
+    above AIRBORNE_HEIGHT_M); a touchdown is the first step ending with the lowest foot at or below z = 0
+    while airborne.
+    `before` receives the state at the start of that step (still in free flight).
+    Returns (steps taken, touched down, airborne at the end).
+    """
+    target = motor_command_limits(cmd, k)
+    c = math.exp(-dt / k[K_SIGMA])
+    for n in range(steps):
+        if airborne:
+            before[:] = x
+        _rk4_step(x, target, c, lam, k, wind, dt)
+        height = lowest_foot_height(x, k)
+        if height > AIRBORNE_HEIGHT_M:
+            airborne = True
+        elif height <= 0.0 and airborne:
+            return n + 1, True, False
+    return steps, False, airborne
 
 
 @njit(cache=True)

@@ -109,21 +109,32 @@ class Simulator:
         steps = int(round(duration_s / self.dt))
         self._last_cmd = np.asarray(thrust_cmd_n, dtype=float)
         self._wind = self._gusts.advance(steps * self.dt)
-        dyn.integrate(self.state, self._last_cmd, self.effectiveness, self.params, self._wind, self.dt, steps)
-        self.steps += steps
-        self._record_contact()
+        before = np.empty(dyn.STATE_SIZE)
+        while steps > 0:
+            # Touchdowns are found at the physics step, not at the end of the command period.
+            done, touched, self._airborne = dyn.integrate_until_touchdown(
+                self.state, self._last_cmd, self.effectiveness, self.params, self._wind, self.dt, steps,
+                self._airborne, before)
+            self.steps += done
+            steps -= done
+            if touched:
+                self._record_touchdown(before)
 
-    def _record_contact(self) -> None:
-        height = dyn.lowest_foot_height(self.state, self.params)
-        if height > 0.01:
-            self._airborne = True
-        elif height <= 0.0 and self._airborne:
-            self._airborne = False
-            v = self.state[3:6]
-            R = dyn.rotation_matrix(self.state[6:10])
-            tilt = math.degrees(math.acos(max(-1.0, min(1.0, R[2, 2]))))
-            self.touchdowns.append(Touchdown(self.time_s, -float(v[2]), float(math.hypot(v[0], v[1])),
-                                             tuple(float(c) for c in self.state[6:10]), tilt))
+    def _record_touchdown(self, before: np.ndarray) -> None:
+        """Record the touchdown that happened during the last physics step; `before` is the free-flight state
+        at its start. The ground's spring-damper already acts within that step, so the contact instant and
+        the velocity there are extrapolated from `before` (free-flight acceleration, error O(dt^2))."""
+        h0 = dyn.lowest_foot_height(before, self.params)
+        h1 = dyn.lowest_foot_height(self.state, self.params)
+        frac = min(max(h0 / (h0 - h1), 0.0), 1.0) if h0 > h1 else 1.0
+        t_contact = frac * self.dt
+        accel = dyn.derivative(before, before[13:17].copy(), self.effectiveness, self.params, self._wind)[3:6]
+        v = before[3:6] + accel * t_contact
+        R = dyn.rotation_matrix(before[6:10])
+        tilt = math.degrees(math.acos(max(-1.0, min(1.0, R[2, 2]))))
+        self.touchdowns.append(Touchdown((self.steps - 1) * self.dt + t_contact, -float(v[2]),
+                                         float(math.hypot(v[0], v[1])), tuple(float(c) for c in before[6:10]),
+                                         tilt))
 
     # --- observation --------------------------------------------------------------------------------------
     @property

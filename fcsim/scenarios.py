@@ -1,0 +1,118 @@
+"""Scripted flights: a start, a timeline of actions, a duration. World frame z up, metres, seconds.
+
+The paper's scenario (physics.md section 7): hover at (0, 0, 2) m on four rotors; the failure at t = 1 s
+(Case I: rotor 4; Case II: rotors 2 and 4); x steps to 2 m at t = 8 s; z steps to 0.5 m at t = 16 s; to t = 25 s.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from fcsim.physics.environment import TYPICAL_NOISE, SensorNoise, Wind
+
+
+@dataclass(frozen=True)
+class Action:
+    time_s: float
+
+
+@dataclass(frozen=True)
+class Failure(Action):
+    """Propellers lost (physics lambda = 0); annunciated to the supervisor at once (the paper's assumption)."""
+
+    rotors: tuple[int, ...] = ()
+    annunciated: bool = True
+
+
+@dataclass(frozen=True)
+class Goto(Action):
+    position: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class Takeoff(Action):
+    altitude_m: float = 1.0
+
+
+@dataclass(frozen=True)
+class Land(Action):
+    pass
+
+
+@dataclass(frozen=True)
+class Arm(Action):
+    pass
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    description: str
+    duration_s: float
+    actions: tuple[Action, ...]
+    start_position: tuple[float, float, float] | None = (0.0, 0.0, 2.0)  # None: on the ground at the origin
+    noise: SensorNoise = TYPICAL_NOISE
+    wind: Wind = field(default_factory=Wind)
+    scored: bool = False  # scored as in physics.md section 7
+    end_when_disarmed: bool = False
+
+
+def paper_case(case: int) -> Scenario:
+    rotors = (4,) if case == 1 else (2, 4)
+    what = "rotor 4" if case == 1 else "rotors 2 and 4"
+    return Scenario(
+        name=f"paper-case{case}",
+        description=f"the paper's Case {'I' if case == 1 else 'II'}: hover at 2 m, {what} lost at 1 s, "
+        "x to 2 m at 8 s, z to 0.5 m at 16 s, until 25 s",
+        duration_s=25.0,
+        actions=(Failure(1.0, rotors), Goto(8.0, (2.0, 0.0, 2.0)), Goto(16.0, (2.0, 0.0, 0.5))),
+        scored=True,
+    )
+
+
+def hover_loss(rotors: tuple[int, ...]) -> Scenario:
+    label = "-".join(str(r) for r in rotors)
+    return Scenario(
+        name=f"hover-loss-{label}",
+        description=f"hover at (0, 0, 2) m, rotor(s) {', '.join(map(str, rotors))} lost at 1 s, hold until 20 s",
+        duration_s=20.0,
+        actions=(Failure(1.0, rotors),),
+    )
+
+
+def land_after_failure(case: int) -> Scenario:
+    rotors = (4,) if case == 1 else (2, 4)
+    return Scenario(
+        name=f"land-case{case}",
+        description=f"hover at 2 m, rotor(s) {', '.join(map(str, rotors))} lost at 1 s, down to 0.5 m at 6 s, "
+        "land at 12 s, disarm on touchdown",
+        duration_s=30.0,
+        actions=(Failure(1.0, rotors), Goto(6.0, (0.0, 0.0, 0.5)), Land(12.0)),
+        end_when_disarmed=True,
+    )
+
+
+def takeoff_and_land() -> Scenario:
+    return Scenario(
+        name="takeoff-land",
+        description="four rotors: arm on the ground, take off to 2 m, fly 2 m north, land, disarm",
+        duration_s=30.0,
+        actions=(Arm(0.5), Takeoff(1.0, 2.0), Goto(6.0, (2.0, 0.0, 2.0)), Land(12.0)),
+        start_position=None,
+        end_when_disarmed=True,
+    )
+
+
+def _all() -> dict[str, Scenario]:
+    scenarios = [
+        paper_case(1),
+        paper_case(2),
+        takeoff_and_land(),
+        land_after_failure(1),
+        land_after_failure(2),
+    ]
+    scenarios += [hover_loss((r,)) for r in (1, 2, 3, 4)] + [hover_loss((1, 3)), hover_loss((2, 4))]
+    return {s.name: s for s in scenarios}
+
+
+SCENARIOS: dict[str, Scenario] = _all()

@@ -1,0 +1,139 @@
+"""Commander: arming, flight modes and the position setpoint they produce; landed detection and auto-disarm.
+
+Works on sim time (the sensor frames' clock), never on the wall clock. World frame z up, metres.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import Enum
+
+import numpy as np
+
+
+class FlightMode(Enum):
+    """What the vehicle is doing (the value is the sentence shown to users)."""
+
+    DISARMED = "disarmed, rotors stopped"
+    IDLE = "armed on the ground, rotors idling"
+    TAKEOFF = "taking off"
+    HOLD = "holding position"
+    GOTO = "flying to a position"
+    LAND = "landing"
+
+
+class CommandRefused(Exception):
+    """A command that the current state does not allow; the message says why."""
+
+
+@dataclass(frozen=True)
+class CommanderSettings:
+    takeoff_speed_m_s: float = 1.0
+    land_speed_m_s: float = 0.5
+    land_slow_speed_m_s: float = 0.3  # last part of the descent
+    land_slow_height_m: float = 0.6  # below this height above ground, descend slowly
+    landed_height_m: float = 0.15  # feet-to-ground margin for the landed check (m above resting height)
+    landed_time_s: float = 0.25  # the landed check must hold this long
+    arrival_radius_m: float = 0.1
+
+
+@dataclass
+class Commander:
+    """Flight-mode state machine. `ground_z_m` is the resting height of the centre of mass on the ground."""
+
+    ground_z_m: float
+    settings: CommanderSettings = field(default_factory=CommanderSettings)
+    mode: FlightMode = FlightMode.DISARMED
+    target: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    velocity_ff: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    _landed_since: float | None = None
+    messages: list[str] = field(default_factory=list)
+
+    @property
+    def armed(self) -> bool:
+        return self.mode is not FlightMode.DISARMED
+
+    @property
+    def flying(self) -> bool:
+        return self.mode in (FlightMode.TAKEOFF, FlightMode.HOLD, FlightMode.GOTO, FlightMode.LAND)
+
+    def _set_mode(self, mode: FlightMode) -> None:
+        if mode is not self.mode:
+            self.mode = mode
+            self.messages.append(f"mode: {mode.value}")
+
+    # --- commands ---------------------------------------------------------------------------------------
+    def arm(self, position: np.ndarray) -> None:
+        if self.armed:
+            return
+        if position[2] > self.ground_z_m + self.settings.landed_height_m:
+            raise CommandRefused("cannot arm: not on the ground")
+        self.target = position.copy()
+        self._set_mode(FlightMode.IDLE)
+
+    def disarm(self, force: bool = False) -> None:
+        if self.flying and not force:
+            raise CommandRefused("cannot disarm in flight (use force to stop the rotors)")
+        self._set_mode(FlightMode.DISARMED)
+
+    def start_in_flight(self, position: np.ndarray) -> None:
+        """Begin armed and holding position (scenarios that start in hover)."""
+        self.target = position.copy()
+        self._set_mode(FlightMode.HOLD)
+
+    def takeoff(self, position: np.ndarray, altitude_m: float) -> None:
+        if self.mode is FlightMode.DISARMED:
+            raise CommandRefused("cannot take off: disarmed")
+        if self.flying:
+            raise CommandRefused("cannot take off: already flying")
+        if not np.isfinite(altitude_m) or altitude_m <= 0:
+            raise CommandRefused(f"cannot take off: bad altitude {altitude_m}")
+        self.target = np.array([position[0], position[1], self.ground_z_m + altitude_m])
+        self._set_mode(FlightMode.TAKEOFF)
+
+    def goto(self, target: np.ndarray) -> None:
+        if not self.flying or self.mode is FlightMode.LAND:
+            raise CommandRefused("cannot go to a position: not flying")
+        if not np.all(np.isfinite(target)):
+            raise CommandRefused("cannot go to a position: not a finite position")
+        self.target = np.array(target, dtype=float)
+        self._set_mode(FlightMode.GOTO)
+
+    def hold(self, position: np.ndarray) -> None:
+        if not self.flying:
+            raise CommandRefused("cannot hold: not flying")
+        self.target = position.copy()
+        self._set_mode(FlightMode.HOLD)
+
+    def land(self) -> None:
+        if not self.flying:
+            raise CommandRefused("cannot land: not flying")
+        self._set_mode(FlightMode.LAND)
+
+    # --- per tick ---------------------------------------------------------------------------------------
+    def update(self, time_s: float, dt: float, position: np.ndarray, velocity: np.ndarray) -> None:
+        """Advance the mode machine one tick: arrival, landing descent, landed detection."""
+        s = self.settings
+        self.velocity_ff[:] = 0.0
+        if self.mode is FlightMode.TAKEOFF:
+            if abs(position[2] - self.target[2]) < s.arrival_radius_m:
+                self._set_mode(FlightMode.HOLD)
+        elif self.mode is FlightMode.GOTO:
+            if np.linalg.norm(position - self.target) < s.arrival_radius_m:
+                self._set_mode(FlightMode.HOLD)
+        elif self.mode is FlightMode.LAND:
+            height = position[2] - self.ground_z_m
+            speed = s.land_slow_speed_m_s if height < s.land_slow_height_m else s.land_speed_m_s
+            # Descend at a steady speed: the position loop tracks a velocity, its z error held at zero.
+            self.target[2] = position[2]
+            self.velocity_ff[2] = -speed
+            low = height < s.landed_height_m
+            stopped = velocity[2] > -0.5 * s.land_slow_speed_m_s
+            if low and stopped:
+                if self._landed_since is None:
+                    self._landed_since = time_s
+                elif time_s - self._landed_since >= s.landed_time_s:
+                    self.messages.append("landed")
+                    self._set_mode(FlightMode.DISARMED)
+            else:
+                self._landed_since = None

@@ -1,0 +1,105 @@
+"""Position loop: position error -> desired acceleration (world, z up), paper Eq 19-20.
+
+Small errors: a PID whose closed loop is the second-order specification
+    d_dd + 2 zeta w_n d_d + w_n^2 d = 0        (paper Eq 19)
+Large errors: the proportional part follows an acceleration-limited square-root profile (the ArduPilot
+"sqrt controller"), so big reference steps are flown close to time-optimally without saturating into
+overshoot. The desired thrust direction is then n_des ∝ a_des + g e3 (Eq 20, corrected for z up).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from firmware_py.airframe import GRAVITY
+
+
+@dataclass(frozen=True)
+class PositionGains:
+    natural_frequency_rad_s: float = 2.0  # w_n of the small-error second-order response
+    damping: float = 0.8  # zeta
+    integral_gain: float = 0.5  # k_i, 1/s^3: a_i = k_i * integral of the position error
+    max_horizontal_accel_m_s2: float = 5.0
+    max_up_accel_m_s2: float = 4.0
+    max_down_accel_m_s2: float = 5.0
+    profile_accel_fraction: float = 0.7  # share of the limit the sqrt profile plans with
+    integral_limit_m_s2: float = 1.0  # most acceleration the integrator may ask for
+    integral_zone_m: float = 0.3  # integrate an axis only while its error is smaller than this
+    max_speed_m_s: float = 5.0
+
+
+def sqrt_profile(error: float, gain: float, accel: float) -> float:
+    """Velocity demand (m/s) for a position error (m): linear near zero, sqrt(2 a |e|) far away."""
+    linear_limit = accel / (gain * gain)
+    if abs(error) <= linear_limit:
+        return gain * error
+    return math.copysign(math.sqrt(2.0 * accel * (abs(error) - 0.5 * linear_limit)), error)
+
+
+class PositionController:
+    """Second-order-spec PID with acceleration-limited shaping. World frame, z up, SI units."""
+
+    def __init__(self, gains: PositionGains) -> None:
+        self.set_gains(gains)
+        self.integral = np.zeros(3)
+
+    def set_gains(self, gains: PositionGains) -> None:
+        self.gains = gains
+        # Cascade: v_cmd = kp e, a = kv (v_cmd - v)  ->  w_n^2 = kp kv, 2 zeta w_n = kv.
+        self.kv = 2.0 * gains.damping * gains.natural_frequency_rad_s
+        self.kp = gains.natural_frequency_rad_s / (2.0 * gains.damping)
+
+    def reset(self) -> None:
+        self.integral[:] = 0.0
+
+    def update(
+        self,
+        position: np.ndarray,
+        velocity: np.ndarray,
+        target: np.ndarray,
+        dt: float,
+        velocity_ff: np.ndarray | None = None,
+        integrate: bool = True,
+    ) -> np.ndarray:
+        """Desired acceleration (m/s^2, world) toward target (m), with velocity (m/s)."""
+        g = self.gains
+        err = target - position
+        horiz_accel = g.max_horizontal_accel_m_s2 * g.profile_accel_fraction
+        ex, ey = float(err[0]), float(err[1])
+        dist = math.hypot(ex, ey)
+        v_cmd = np.zeros(3)
+        if dist > 1e-9:
+            speed = min(sqrt_profile(dist, self.kp, horiz_accel), g.max_speed_m_s)
+            v_cmd[0] = speed * ex / dist
+            v_cmd[1] = speed * ey / dist
+        ez = float(err[2])
+        vert_accel = (g.max_up_accel_m_s2 if ez < 0 else g.max_down_accel_m_s2) * g.profile_accel_fraction
+        v_cmd[2] = max(-g.max_speed_m_s, min(g.max_speed_m_s, sqrt_profile(ez, self.kp, vert_accel)))
+        if velocity_ff is not None:
+            v_cmd += velocity_ff
+        if integrate:
+            for i in range(3):
+                if abs(err[i]) < g.integral_zone_m:
+                    self.integral[i] += g.integral_gain * err[i] * dt
+            np.clip(self.integral, -g.integral_limit_m_s2, g.integral_limit_m_s2, out=self.integral)
+        accel = self.kv * (v_cmd - velocity) + self.integral
+        return self.limit(accel)
+
+    def limit(self, accel: np.ndarray) -> np.ndarray:
+        """Clip a desired acceleration to the horizontal and vertical limits (m/s^2)."""
+        g = self.gains
+        h = math.hypot(accel[0], accel[1])
+        if h > g.max_horizontal_accel_m_s2:
+            accel[0:2] *= g.max_horizontal_accel_m_s2 / h
+        accel[2] = min(max(accel[2], -g.max_down_accel_m_s2), g.max_up_accel_m_s2)
+        return accel
+
+
+def thrust_vector(accel_world: np.ndarray, mass_kg: float) -> np.ndarray:
+    """Force the rotors must produce on average (N, world) for a desired acceleration: m (a + g e3)."""
+    f = accel_world * mass_kg
+    f[2] += mass_kg * GRAVITY
+    return f

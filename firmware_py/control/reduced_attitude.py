@@ -1,0 +1,334 @@
+"""Reduced-attitude control after a propeller loss (Mueller & D'Andrea; the paper's LQI and MPC).
+
+The vehicle spins about its primary axis n̄ (body-fixed, from the relaxed-hover solution) and gives up yaw.
+The controlled direction is the desired thrust direction n_des (world, from the position loop) seen in body
+axes, n = R^T n_des; driving (p, q, n_x, n_y) to the equilibrium (p̄, q̄, n̄_x, n̄_y) aligns the spin axis with
+n_des. Total thrust is set so that its component along n_des gives the demanded force: sum F = |f| / n_z.
+
+Design model (firmware_py.control.linearize): exact linearisation + motor-lag states + integrators on the
+axis errors, discretised at the controller period. Inputs (paper Eq 25/26): u1 = dF_b - dF_a, u2 = dF_opp.
+
+Before the reduced-attitude law takes over, a spin-up phase flies on the opposing pair alone (the rotor
+opposite a single lost one is stopped), with their differential thrust damping the tilt they can reach,
+until the body spins fast enough (Mueller & D'Andrea switch at about 10 rad/s).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import njit
+
+from firmware_py.airframe import Airframe
+from firmware_py.control.attitude import limit_tilt
+from firmware_py.control.hover import RelaxedHover, solve_relaxed_hover
+from firmware_py.control.linearize import is_stabilisable, linearize, with_integrators, with_motor_lag
+from firmware_py.control.lqi import BrysonLimits, bryson_weights, design_lqi, discretise
+from firmware_py.control.mpc import ReducedAttitudeMPC
+from firmware_py.control.schedule import (
+    ScheduleSettings,
+    quasi_hover,
+    rho_at,
+    spin_rate_grid,
+    switch_on_rate,
+)
+from firmware_py.supervisor import Phase
+
+
+@dataclass(frozen=True)
+class ReducedAttitudeTuning:
+    bryson: BrysonLimits = field(default_factory=BrysonLimits)
+    mpc_horizon: int = 20
+    mpc_period_ticks: int = 2  # the MPC's sample time, in controller ticks
+    max_tilt_rad: float = math.radians(35.0)
+    min_axis_z: float = 0.3  # lower bound on n_z when dividing the force by it
+    schedule: ScheduleSettings = field(default_factory=ScheduleSettings)
+    mpc_grid_stride: int = 3  # the MPC keeps a QP at every this-many schedule points
+    max_gain: float = 1e3  # design points whose LQI gain exceeds this (N per state unit) are left out
+
+
+@njit(cache=True)
+def _reduced_state(R, rate, n_world, s_bar, f_est, f_nom, running, z):
+    """x = (s - s̄, dF of running rotors, z): the design model's state; also n in body axes."""
+    n_b = R.T @ n_world
+    k = running.shape[0]
+    x = np.empty(4 + k + z.shape[0])
+    x[0] = rate[0] - s_bar[0]
+    x[1] = rate[1] - s_bar[1]
+    x[2] = n_b[0] - s_bar[2]
+    x[3] = n_b[1] - s_bar[3]
+    for j in range(k):
+        i = running[j]
+        x[4 + j] = f_est[i] - f_nom[i]
+    for j in range(z.shape[0]):
+        x[4 + k + j] = z[j]
+    return x, n_b
+
+
+@dataclass
+class OperatingPoint:
+    """One grid point of the schedule: quasi-equilibrium and the gains designed about it."""
+
+    spin_rate_rad_s: float  # |r|
+    hover: RelaxedHover
+    s_bar: np.ndarray  # (p̄, q̄, n̄_x, n̄_y)
+    thrust_bar: np.ndarray  # (4,) N at m g
+    K: np.ndarray  # LQI gain, u = -K x
+    mpc: ReducedAttitudeMPC | None = None
+
+    @property
+    def thrust_total(self) -> float:
+        return float(self.thrust_bar.sum())
+
+
+@dataclass
+class Family:
+    """Operating points sharing one structure: which rotors fly, which inputs, which integrators."""
+
+    running: np.ndarray  # 0-based rotor indices with motor-lag states, ascending
+    T: np.ndarray  # (4, n_u) allocation, dF = T u
+    integrated: list[int]  # reduced-attitude state indices with integrators
+    points: list[OperatingPoint]
+
+    def __post_init__(self) -> None:
+        self.grid = np.array([pt.spin_rate_rad_s for pt in self.points])
+        self.mpc_points = [pt for pt in self.points if pt.mpc is not None]
+
+    def nearest(self, spin_rate: float) -> OperatingPoint:
+        i = int(np.argmin(np.abs(self.grid - spin_rate)))
+        return self.points[i]
+
+    def nearest_mpc(self, spin_rate: float) -> OperatingPoint:
+        return min(self.mpc_points, key=lambda pt: abs(pt.spin_rate_rad_s - spin_rate))
+
+
+def _augment(model, running: np.ndarray, T: np.ndarray, integrated: list[int], sigma: float):
+    """Design model: reduced attitude + motor lag of `running` rotors + integrators (continuous time)."""
+    k, m = len(running), T.shape[1]
+    A_lag = np.zeros((4 + k, 4 + k))
+    A_lag[:4, :4] = model.A
+    A_lag[:4, 4:] = model.B_rotor[:, running]
+    A_lag[4:, 4:] = -np.eye(k) / sigma
+    B_lag = np.zeros((4 + k, m))
+    B_lag[4:] = T[running] / sigma
+    return with_integrators(A_lag, B_lag, integrated)
+
+
+@njit(cache=True)
+def _allocate(f_nom, delta, pair_a, pair_b, opposite, lo, hi):
+    """Rotor commands (N) from nominal thrusts f_nom and the controller's deviations delta, within [lo, hi].
+
+    Attitude before altitude: the pair (a, b) first shifts together (a torque-free change of total thrust)
+    to make room for its differential; only if the differential alone exceeds the range is it scaled down.
+    The opposite rotor (case I, index >= 0) is clipped on its own; when its nominal share is below the floor
+    it may stop. Failed rotors get 0. Returns (commands, saturated)."""
+    cmd = np.zeros(4)
+    ca = f_nom[pair_a] + delta[pair_a]
+    cb = f_nom[pair_b] + delta[pair_b]
+    span = hi - lo
+    saturated = False
+    if abs(ca - cb) > span:
+        scale = span / abs(ca - cb)
+        mid = 0.5 * (ca + cb)
+        ca = mid + (ca - mid) * scale
+        cb = mid + (cb - mid) * scale
+        saturated = True
+    s_lo = max(lo - ca, lo - cb)
+    s_hi = min(hi - ca, hi - cb)
+    shift = min(max(0.0, s_lo), s_hi)
+    if shift != 0.0:
+        saturated = True
+    cmd[pair_a] = min(max(ca + shift, lo), hi)
+    cmd[pair_b] = min(max(cb + shift, lo), hi)
+    if opposite >= 0:
+        c = f_nom[opposite] + delta[opposite]
+        if c > hi:
+            cmd[opposite] = hi
+            saturated = True
+        elif c < lo:
+            cmd[opposite] = 0.0 if (f_nom[opposite] < lo and c < 0.5 * lo) else lo
+            saturated = True
+        else:
+            cmd[opposite] = c
+    return cmd, saturated
+
+
+class ReducedAttitudeController:
+    """Rotor thrusts (N) from the body attitude, body rates and the demanded force, for one failure case.
+
+    Two gain-scheduled families: spin-up (the opposing pair alone, input u1, no integrators) for
+    |r| below the switch-on rate, and reduced-attitude (all running rotors, integrators on the axis errors).
+    """
+
+    def __init__(
+        self,
+        airframe: Airframe,
+        hover: RelaxedHover,
+        dt: float,
+        kind: str = "lqi",
+        tuning: ReducedAttitudeTuning | None = None,
+    ) -> None:
+        if kind not in ("lqi", "mpc"):
+            raise ValueError(f"kind must be 'lqi' or 'mpc', got {kind!r}")
+        self.airframe = airframe
+        self.hover = hover
+        self.dt = dt
+        self.kind = kind
+        self.tuning = t = tuning or ReducedAttitudeTuning()
+        self.model = model = linearize(airframe, hover, method="exact")
+        self.switch_on_rate_rad_s = r_on = switch_on_rate(airframe, hover, t.schedule)
+        pair = np.array(sorted(i - 1 for i in hover.pair), dtype=np.int64)
+        self._pair = (int(pair[0]), int(pair[1]))
+        T = np.ascontiguousarray(model.allocation)
+        spin_grid = np.arange(0.0, r_on + 1e-9, t.schedule.step_rad_s)
+        self.spin_up = self._family(pair, T[:, :1], [], spin_grid, lambda r: 0.0)
+        integrated = self._integrators(model)
+        self.flight = self._family(
+            np.array(model.running_indices, dtype=np.int64),
+            T,
+            integrated,
+            spin_rate_grid(airframe, hover, t.schedule),
+            lambda r: rho_at(hover, r, r_on),
+        )
+        self.z = np.zeros(len(integrated))
+        self.f_est = np.zeros(4)  # the thrust each rotor is believed to produce (motor-lag model), N
+        self.lag = math.exp(-dt / airframe.motor_time_constant_s)
+        self.u = np.zeros(model.n_inputs)
+        self.n_body = np.array([0.0, 0.0, 1.0])
+        self.saturated = False
+        self._tick = 0
+        self._family_now: Family | None = None
+
+    def _integrators(self, model) -> list[int]:
+        """Integrators on both axis errors with two inputs; with one input, on the one that keeps the
+        design stabilisable (n_x for rotors 2,4 lost, n_y for 1,3 — physics.md on Eq 27)."""
+        if self.hover.opposite is not None:
+            return [2, 3]
+        A, B = with_motor_lag(model, self.airframe.motor_time_constant_s)
+        for j in (2, 3):
+            if is_stabilisable(*with_integrators(A, B, [j])):
+                return [j]
+        return []
+
+    def _family(self, running, T, integrated, grid, rho_of) -> Family:
+        points = []
+        for i, r in enumerate(grid):
+            point = self._design(
+                r,
+                rho_of(r),
+                running,
+                T,
+                integrated,
+                with_mpc=self.kind == "mpc" and i % self.tuning.mpc_grid_stride == 0,
+            )
+            if point is not None:
+                points.append(point)
+        if self.kind == "mpc" and not any(p.mpc for p in points):
+            for i, p in enumerate(points):
+                points[i] = self._design(
+                    p.spin_rate_rad_s, rho_of(p.spin_rate_rad_s), running, T, integrated, with_mpc=True
+                )
+                if points[i].mpc is not None:
+                    break
+        return Family(running, T, integrated, points)
+
+    def _design(self, spin_rate, rho, running, T, integrated, with_mpc) -> OperatingPoint | None:
+        a, t, dt = self.airframe, self.tuning, self.dt
+        point = quasi_hover(a, self.hover, spin_rate, rho)
+        model = linearize(a, point, method="exact")
+        A_aug, B_aug = _augment(model, running, T, integrated, a.motor_time_constant_s)
+        Q, R = bryson_weights(2, 2, len(running), len(integrated), T.shape[1], t.bryson)
+        Ad, Bd = discretise(A_aug, B_aug, dt)
+        try:
+            K, _ = design_lqi(Ad, Bd, Q, R)
+        except np.linalg.LinAlgError:  # near the rate where c̄ = 0 the pair alone cannot stabilise the rates
+            return None
+        if not np.all(np.isfinite(K)) or np.max(np.abs(K)) > t.max_gain:
+            return None
+        mpc = self._design_mpc(A_aug, B_aug, Q, R) if with_mpc else None
+        s_bar = np.array([*point.omega_rad_s[:2], *point.axis[:2]])
+        return OperatingPoint(spin_rate, point, s_bar, point.thrust_n.copy(), K, mpc)
+
+    def _input_bounds(self, f_nom: np.ndarray, opposite: int, n_u: int) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds on u (N) matching what _allocate can deliver: u1 within the pair's thrust span, u2 within
+        the opposite rotor's limits (down to stopped when its share is below the floor)."""
+        a = self.airframe
+        lo, hi = a.thrust_min_n, a.thrust_max_n
+        ia, ib = self._pair
+        offset = f_nom[ib] - f_nom[ia]
+        lower = np.empty(n_u)
+        upper = np.empty(n_u)
+        lower[0], upper[0] = -(hi - lo) - offset, (hi - lo) - offset
+        if n_u > 1:
+            f_opp = f_nom[opposite]
+            lower[1] = -f_opp if f_opp < lo else lo - f_opp
+            upper[1] = hi - f_opp
+        return lower, upper
+
+    def _design_mpc(self, A_aug, B_aug, Q, R) -> ReducedAttitudeMPC | None:
+        t, dt = self.tuning, self.dt
+        Ts = dt * t.mpc_period_ticks
+        Ad, Bd = discretise(A_aug, B_aug, Ts)
+        # Weights per unit time match the LQI's: scale the stage cost with the sample time.
+        Qm, Rm = Q * (Ts / dt), R * (Ts / dt)
+        try:
+            Km, Pm = design_lqi(Ad, Bd, Qm, Rm)
+        except np.linalg.LinAlgError:
+            return None
+        mpc = ReducedAttitudeMPC(Ad, Bd, Qm, Rm, Pm, t.mpc_horizon)
+        mpc.set_fallback(Km)
+        return mpc
+
+    def prime(self, thrust_now_n: np.ndarray) -> None:
+        """Start the motor-lag model from the thrusts being commanded when the controller takes over."""
+        self.f_est[:] = thrust_now_n
+
+    def step(self, R: np.ndarray, rate: np.ndarray, force_world: np.ndarray, phase: Phase) -> np.ndarray:
+        family = self.spin_up if phase is Phase.SPIN_UP else self.flight
+        if family is not self._family_now:
+            self._family_now = family
+            self.z = np.zeros(len(family.integrated))
+            self.u = np.zeros(family.T.shape[1])
+            self._tick = 0
+        cmd = self._control(family, R, rate, force_world)
+        self.f_est = self.lag * self.f_est + (1 - self.lag) * cmd
+        self._tick += 1
+        return cmd
+
+    def _control(
+        self, family: Family, R: np.ndarray, rate: np.ndarray, force_world: np.ndarray
+    ) -> np.ndarray:
+        t = self.tuning
+        a = self.airframe
+        fmag = float(np.linalg.norm(force_world))
+        n_world = limit_tilt(force_world, t.max_tilt_rad)
+        spin = abs(float(rate[2]))
+        point = family.nearest(spin)
+        # Sum F such that its component along n_des carries the demanded force: sum F = |f| / n_z.
+        scale = fmag / max(float(R[:, 2] @ n_world), t.min_axis_z) / point.thrust_total
+        f_nom = point.thrust_bar * scale
+        run = family.running
+        x, n_b = _reduced_state(R, rate, n_world, point.s_bar, self.f_est, f_nom, run, self.z)
+        self.n_body = n_b
+        if self.kind == "lqi":
+            self.u = -point.K @ x
+        opposite = self.hover.opposite - 1 if (self.hover.opposite and len(run) == 3) else -1
+        if self.kind == "mpc" and self._tick % t.mpc_period_ticks == 0:
+            lower, upper = self._input_bounds(f_nom, opposite, family.T.shape[1])
+            self.u = family.nearest_mpc(spin).mpc.solve(x, lower, upper)
+        cmd, self.saturated = _allocate(
+            f_nom, family.T @ self.u, self._pair[0], self._pair[1], opposite, a.thrust_min_n, a.thrust_max_n
+        )
+        if not self.saturated and len(family.integrated):
+            self.z += self.dt * x[family.integrated]
+        return cmd
+
+
+def build_reduced_attitude_controller(
+    airframe: Airframe, failed: frozenset[int], settings, dt: float, kind: str = "lqi"
+) -> ReducedAttitudeController:
+    """The controller for a failure case (raises HoverError if no relaxed hover exists)."""
+    hover = solve_relaxed_hover(airframe, sorted(failed), rho=settings.rho)
+    return ReducedAttitudeController(airframe, hover, dt, kind)

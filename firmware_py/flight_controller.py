@@ -1,0 +1,181 @@
+"""The flight controller's core: a plain object, `step(sensor_frame) -> actuator_frame`, plus commands.
+
+Cascade per tick (default 500 Hz): commander (mode, setpoint) -> position loop (desired acceleration) ->
+  nominal: attitude + rate control -> mixer           (four rotors)
+  failure: reduced-attitude control (LQI or MPC)     (relaxed hover, yaw given up), after a spin-up phase
+The same object is driven by the in-process runner, the SITL process and (later) the MAVLink endpoint.
+It sees only sensor frames and commands, never the simulator's state.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from firmware_py.airframe import Airframe
+from firmware_py.commander import Commander, CommanderSettings, FlightMode
+from firmware_py.control.attitude import (
+    AttitudeController,
+    AttitudeGains,
+    Mixer,
+    desired_rotation,
+    limit_tilt,
+    quat_to_matrix,
+)
+from firmware_py.control.position import PositionController, PositionGains, thrust_vector
+from firmware_py.frames import ActuatorFrame, SensorFrame
+from firmware_py.supervisor import Configuration, Supervisor
+
+
+@dataclass(frozen=True)
+class ControllerSettings:
+    """Everything tunable about the flight controller (SI units)."""
+
+    rate_hz: int = 500
+    reduced_attitude: str = "lqi"  # "lqi" or "mpc"
+    rho: float = 0.5  # Case I thrust ratio of the rotor opposite the lost one
+    nominal_position: PositionGains = field(default_factory=PositionGains)
+    # After a failure: w_n = 3 rad/s, and the acceleration limits the relaxed hover leaves room for.
+    failure_position: PositionGains = field(
+        default_factory=lambda: PositionGains(
+            natural_frequency_rad_s=3.0,
+            damping=0.8,
+            integral_gain=0.5,
+            max_horizontal_accel_m_s2=7.0,
+            max_up_accel_m_s2=5.0,
+            max_down_accel_m_s2=7.0,
+        )
+    )
+    attitude: AttitudeGains = field(default_factory=AttitudeGains)
+    commander: CommanderSettings = field(default_factory=CommanderSettings)
+    max_failure_tilt_rad: float = math.radians(35.0)
+
+
+class FlightController:
+    """Plain-object flight controller for one quadrotor."""
+
+    def __init__(self, airframe: Airframe, settings: ControllerSettings | None = None) -> None:
+        self.airframe = airframe
+        self.settings = s = settings or ControllerSettings()
+        if s.reduced_attitude not in ("lqi", "mpc"):
+            raise ValueError(f"reduced_attitude must be 'lqi' or 'mpc', got {s.reduced_attitude!r}")
+        self.dt = 1.0 / s.rate_hz
+        self.commander = Commander(ground_z_m=airframe.leg_height_m, settings=s.commander)
+        self.supervisor = Supervisor()
+        self.position = PositionController(s.nominal_position)
+        self.attitude = AttitudeController(airframe, s.attitude)
+        self.mixer = Mixer(airframe)
+        self.reduced = None  # the ReducedAttitudeController of the active failure configuration
+        self.time_s = 0.0
+        self.yaw_setpoint = 0.0
+        self.last_position = np.zeros(3)
+        self.last_command = np.zeros(4)
+        # Telemetry for logs: desired thrust direction in body axes and the equilibrium axis.
+        self.n_body = np.array([0.0, 0.0, 1.0])
+        self.n_bar = np.array([0.0, 0.0, 1.0])
+        self.events: list[tuple[float, str]] = []
+
+    # --- command API ------------------------------------------------------------------------------------
+    def arm(self) -> None:
+        self.commander.arm(self.last_position)
+        self.yaw_setpoint = 0.0
+
+    def disarm(self, force: bool = False) -> None:
+        self.commander.disarm(force)
+
+    def start_in_flight(self, position: np.ndarray) -> None:
+        self.last_position = np.asarray(position, dtype=float)
+        self.commander.start_in_flight(self.last_position)
+
+    def takeoff(self, altitude_m: float) -> None:
+        self.commander.takeoff(self.last_position, altitude_m)
+
+    def goto(self, position: np.ndarray) -> None:
+        self.commander.goto(np.asarray(position, dtype=float))
+
+    def hold(self) -> None:
+        self.commander.hold(self.last_position)
+
+    def land(self) -> None:
+        self.commander.land()
+
+    def report_failure(self, rotors: set[int] | frozenset[int]) -> None:
+        """A propeller loss is known to the supervisor (annunciated, as the paper assumes)."""
+        if self.supervisor.report_failure(frozenset(rotors), self.time_s):
+            self._reconfigure()
+
+    @property
+    def configuration(self) -> Configuration:
+        return self.supervisor.configuration
+
+    @property
+    def mode(self) -> FlightMode:
+        return self.commander.mode
+
+    # --- the loop -----------------------------------------------------------------------------------------
+    def step(self, sensor: SensorFrame) -> ActuatorFrame:
+        self.time_s = sensor.time_s
+        pos, vel = sensor.position_m, sensor.velocity_m_s
+        self.last_position = pos
+        cmdr = self.commander
+        cmdr.update(sensor.time_s, self.dt, pos, vel)
+        self._drain_messages()
+        if cmdr.mode is FlightMode.DISARMED:
+            return self._output(sensor.seq, np.zeros(4), armed=False)
+        if cmdr.mode is FlightMode.IDLE:
+            self.position.reset()
+            return self._output(sensor.seq, np.full(4, self.airframe.thrust_min_n), armed=True)
+
+        R = quat_to_matrix(sensor.attitude)
+        accel = self.position.update(pos, vel, cmdr.target, self.dt, velocity_ff=cmdr.velocity_ff)
+        force = thrust_vector(accel, self.airframe.mass_kg)
+        config = self.supervisor.configuration
+        if config is Configuration.NOMINAL:
+            thrust = self._nominal(R, sensor.angular_rate_rad_s, force)
+        elif config is Configuration.UNCONTROLLABLE:
+            thrust = np.zeros(4)
+        else:
+            self.supervisor.update_spin(sensor.angular_rate_rad_s[2], sensor.time_s)
+            self._drain_messages()
+            thrust = self.reduced.step(R, sensor.angular_rate_rad_s, force, self.supervisor.phase)
+            self.n_body = self.reduced.n_body
+        return self._output(sensor.seq, thrust, armed=True)
+
+    def _nominal(self, R: np.ndarray, rate: np.ndarray, force: np.ndarray) -> np.ndarray:
+        direction = limit_tilt(force, self.settings.attitude.max_tilt_rad)
+        R_des = desired_rotation(direction, self.yaw_setpoint)
+        torque = self.attitude.torque(R, rate, R_des)
+        # Thrust along body z whose vertical part matches the demand.
+        total = float(force @ R[:, 2])
+        total = max(total, 0.0)
+        self.n_body = R.T @ direction
+        return self.mixer.mix(total, torque, rate[2])
+
+    def _reconfigure(self) -> None:
+        from firmware_py.control.reduced_attitude import build_reduced_attitude_controller
+
+        config = self.supervisor.configuration
+        failed = self.supervisor.failed
+        if config in (Configuration.ONE_ROTOR_LOST, Configuration.TWO_OPPOSING_LOST):
+            self.reduced = build_reduced_attitude_controller(
+                self.airframe, failed, self.settings, self.dt, kind=self.settings.reduced_attitude
+            )
+            self.reduced.prime(self.last_command)
+            self.supervisor.spin_up_rate_rad_s = self.reduced.switch_on_rate_rad_s
+            self.n_bar = self.reduced.hover.axis.copy()
+            self.position.set_gains(self.settings.failure_position)
+        self._drain_messages()
+
+    def _drain_messages(self) -> None:
+        for msg in self.commander.messages:
+            self.events.append((self.time_s, msg))
+        self.commander.messages.clear()
+        for ev in self.supervisor.events:
+            self.events.append((ev.time_s, ev.text))
+        self.supervisor.events.clear()
+
+    def _output(self, seq: int, thrust: np.ndarray, armed: bool) -> ActuatorFrame:
+        self.last_command = thrust
+        return ActuatorFrame(seq=seq, thrust_cmd_n=thrust, armed=armed)

@@ -1,0 +1,278 @@
+"""Run outputs (fcsim.report): figures, CSV logs that read back, the scores JSON; and the progress bar."""
+
+from __future__ import annotations
+
+import io
+import json
+from dataclasses import dataclass
+from enum import Enum
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fcsim import report
+from fcsim.flightlog import COLUMNS, INDEX, FlightLog
+from fcsim.progress import ProgressBar, format_duration
+
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+class Outcome(Enum):
+    COMPLETED = "the scenario ran to its end"
+
+
+@dataclass
+class FakeRun:
+    scenario: str
+    vehicle: str
+    controller: str
+    log: FlightLog
+    seed: int = 0
+    outcome: Outcome = Outcome.COMPLETED
+    wall_time_s: float = 1.5
+
+
+def synthetic_log(lag_s: float, rate_hz: float = 500.0, t_end: float = 25.0) -> FlightLog:
+    """A Case-I-like flight: rotor 4 lost at 1 s (config 1 from then on), the paper's steps followed with a
+    first-order lag, spinning at 18.8 rad/s, awkward numbers in every column."""
+    rng = np.random.default_rng(7)
+    log = FlightLog(metadata={"scenario": "paper-case1", "note": "synthetic"})
+    x = np.array([0.0, 0.0, 2.0])
+    c = np.exp(-1.0 / (rate_hz * lag_s))
+    for k in range(int(round(t_end * rate_hz)) + 1):
+        t = k / rate_hz
+        ref = np.array([2.0 if t >= 8.0 else 0.0, 0.0, 0.5 if t >= 16.0 else 2.0])
+        x = c * x + (1 - c) * ref
+        row = np.zeros(len(COLUMNS))
+        row[INDEX["t"]] = t
+        row[1:4] = x + 1e-3 * rng.standard_normal(3)
+        row[4:7] = ref
+        row[7:10] = rng.standard_normal(3) * 0.1
+        row[10:14] = [1.0, 0.0, 0.0, 0.0]
+        failed = t >= 1.0
+        row[14:17] = [0.01 * rng.standard_normal(), 5.36 if failed else 0.0, 18.8 if failed else 0.0]
+        thrust = np.array([2.04, 1.02, 2.04, 0.0]) if failed else np.full(4, 1.22625)
+        row[17:21] = thrust * (1 + 1e-3 * rng.standard_normal(4))
+        row[21:25] = thrust
+        row[25:29] = [1, 1, 1, 0] if failed else [1, 1, 1, 1]
+        row[29:32] = [1e-3 * rng.standard_normal(), 0.2744 + 1e-3 * rng.standard_normal(), 0.9616]
+        row[32:35] = [0.0, 0.2744, 0.9616] if failed else [0.0, 0.0, 1.0]
+        row[35] = 1 if failed else 0
+        log.append(row)
+    log.add_event(1.0, "failure injected: rotor(s) 4")
+    log.add_event(1.0, "configuration: rotor 4 lost")
+    return log
+
+
+@pytest.fixture(scope="module")
+def runs() -> list[FakeRun]:
+    return [
+        FakeRun("paper-case1", "mueller2014", "lqi", synthetic_log(0.5)),
+        FakeRun("paper-case1", "mueller2014", "mpc", synthetic_log(0.8)),
+    ]
+
+
+def assert_png(path: Path) -> None:
+    assert path.exists() and path.stat().st_size > 5000, path
+    assert path.read_bytes()[:8] == PNG_SIGNATURE
+
+
+def test_write_run_outputs(tmp_path: Path, runs: list[FakeRun]) -> None:
+    written = report.write_run_outputs(runs, tmp_path)
+    names = {p.name for p in written}
+    assert {"paper-case1_lqi.csv", "paper-case1_mpc.csv", "paper-case1_lqi.json", "paper-case1_mpc.json",
+            "paper-case1_position_error.png", "paper-case1_rotor_thrusts.png",
+            "paper-case1_reduced_attitude.png", "paper-case1_trajectory_3d.png",
+            "paper-case1_scores.json"} <= names
+    for path in written:
+        assert path.exists() and path.stat().st_size > 0
+        if path.suffix == ".png":
+            assert_png(path)
+
+    scores = json.loads((tmp_path / "paper-case1_scores.json").read_text())
+    assert scores["scenario"] == "paper-case1" and scores["vehicle"] == "mueller2014"
+    assert [r["controller"] for r in scores["runs"]] == ["lqi", "mpc"]
+    lqi, mpc = (r["scores"] for r in scores["runs"])
+    assert 0 < lqi["mse3"] < mpc["mse3"]  # the slower response scores worse
+    assert lqi["samples"] == 2501 and lqi["complete"] is True
+    assert scores["runs"][0]["outcome"] == "COMPLETED"
+    assert scores["runs"][0]["rotor_limits_ok"] is True
+
+
+def test_csv_reads_back_identically(tmp_path: Path, runs: list[FakeRun]) -> None:
+    report.write_run_outputs(runs, tmp_path, plots=False)
+    assert not list(tmp_path.glob("*.png"))
+    back = FlightLog.read_csv(tmp_path / "paper-case1_lqi.csv")
+    original = runs[0].log
+    assert len(back) == len(original)
+    rounded = np.vectorize(lambda v: float(f"{v:.9g}"))(original.data)
+    np.testing.assert_array_equal(back.data, rounded)  # exactly the CSV's 9 significant digits
+    np.testing.assert_allclose(back.data, original.data, rtol=1e-8, atol=0)
+    assert back.metadata == original.metadata
+    assert [(e.time_s, e.text) for e in back.events] == [(e.time_s, e.text) for e in original.events]
+
+
+def test_several_vehicles_get_their_own_files(tmp_path: Path, runs: list[FakeRun]) -> None:
+    other = FakeRun("paper-case1", "paper_table2", "lqi", runs[0].log)
+    written = report.write_run_outputs([*runs, other], tmp_path, plots=False)
+    names = {p.name for p in written}
+    assert "paper-case1_mueller2014_lqi.csv" in names and "paper-case1_paper_table2_lqi.csv" in names
+    assert "paper-case1_paper_table2_scores.json" in names
+
+
+def test_reduced_attitude_with_and_without_the_equilibrium(tmp_path: Path, runs: list[FakeRun]) -> None:
+    @dataclass
+    class Hover:
+        omega_rad_s: np.ndarray
+
+    hover = Hover(np.array([0, 5.36, 18.8]))
+    with_rates = report.plot_reduced_attitude(runs, tmp_path / "a.png", hover=hover)
+    without = report.plot_reduced_attitude(runs, tmp_path / "b.png", hover=None)
+    assert_png(with_rates)
+    assert_png(without)
+    with pytest.raises(ValueError):
+        report.plot_reduced_attitude(runs, tmp_path / "c.png", hover=[None])
+
+
+def test_each_figure_alone(tmp_path: Path, runs: list[FakeRun]) -> None:
+    assert_png(report.plot_position_error(runs[:1], tmp_path / "p.png"))
+    assert_png(report.plot_rotor_thrusts(runs, tmp_path / "r.png", limits=(0.2, 3.8)))
+    assert_png(report.plot_trajectory_3d(runs, tmp_path / "t.png"))
+
+
+def test_failed_rotors_from_the_log(runs: list[FakeRun]) -> None:
+    assert report.failed_rotors(runs[0].log) == (4,)
+    assert report.failed_rotors(FlightLog()) == ()
+
+
+# --- progress bar ---------------------------------------------------------------------------------------
+
+
+class FakeClock:
+    def __init__(self) -> None:
+        self.now = 100.0
+
+    def __call__(self) -> float:
+        return self.now
+
+
+class Tty(io.StringIO):
+    def isatty(self) -> bool:
+        return True
+
+
+def test_progress_bar_is_silent_off_a_terminal_but_for_one_final_line() -> None:
+    stream, clock = io.StringIO(), FakeClock()
+    bar = ProgressBar("case1 LQI", stream=stream, clock=clock)
+    for k in range(101):
+        clock.now += 0.05
+        bar(k / 100)
+    assert stream.getvalue() == ""
+    bar.close()
+    bar.close()
+    lines = stream.getvalue().splitlines()
+    assert len(lines) == 1 and "case1 LQI" in lines[0] and "100.0%" in lines[0] and "done in 0:05" in lines[0]
+
+
+def test_progress_bar_redraws_at_most_ten_times_a_second_on_a_terminal() -> None:
+    stream, clock = Tty(), FakeClock()
+    bar = ProgressBar("run", stream=stream, clock=clock)
+    for k in range(1, 201):  # 200 calls over 2 s
+        clock.now += 0.01
+        bar(k / 400)
+    draws = stream.getvalue().count("\r")
+    assert 15 <= draws <= 21
+    assert "ETA 0:02" in stream.getvalue().split("\r")[-1]  # half done after 2 s
+    bar.close()
+    assert stream.getvalue().endswith("\n")
+
+
+def test_format_duration() -> None:
+    assert format_duration(0) == "0:00"
+    assert format_duration(61.4) == "1:01"
+    assert format_duration(3725) == "1:02:05"
+
+
+# --- the scenario and paper commands, on a stand-in runner -----------------------------------------------
+
+
+@pytest.fixture
+def fake_runner(monkeypatch: pytest.MonkeyPatch) -> list[tuple[str, str, str, int]]:
+    """Replace fcsim.runner with a stand-in that returns synthetic flights (LQI lags 0.5 s, MPC 0.8 s)."""
+    import sys
+    import types
+
+    calls: list[tuple[str, str, str, int]] = []
+    logs = {"lqi": synthetic_log(0.5), "mpc": synthetic_log(0.8)}
+
+    def run_scenario(name, *, controller="lqi", vehicle="mueller2014", seed=0, progress=None):  # noqa: ANN001
+        calls.append((name, controller, vehicle, seed))
+        if progress is not None:
+            progress(0.5)
+            progress(1.0)
+        return FakeRun(name, vehicle, controller, logs[controller], seed=seed)
+
+    module = types.ModuleType("fcsim.runner")
+    module.run_scenario = run_scenario  # type: ignore[attr-defined]
+    monkeypatch.setitem(sys.modules, "fcsim.runner", module)
+    return calls
+
+
+def test_scenario_command_json(tmp_path: Path, fake_runner: list, capsys: pytest.CaptureFixture) -> None:
+    from fcsim.cli import main
+
+    assert main(["scenario", "paper-case1", "--json", "--seed", "3", "--out", str(tmp_path)]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert fake_runner == [("paper-case1", "lqi", "mueller2014", 3)]
+    assert doc["scenario"] == "paper-case1" and doc["seed"] == 3
+    assert doc["runs"][0]["controller"] == "lqi" and doc["runs"][0]["outcome"] == "COMPLETED"
+    assert doc["mse3"] == doc["runs"][0]["scores"]["mse3"] > 0  # single controller: scores at top level too
+    assert (tmp_path / "paper-case1_lqi.csv").exists()
+    assert (tmp_path / "paper-case1_position_error.png").exists()
+
+
+def test_scenario_command_table_and_errors(tmp_path: Path, fake_runner: list,
+                                           capsys: pytest.CaptureFixture) -> None:
+    from fcsim.cli import main
+
+    argv = ["scenario", "paper-case1", "--controller", "both", "--no-plots", "--out", str(tmp_path)]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert [c[1] for c in fake_runner] == ["lqi", "mpc"]
+    assert "LQI" in out and "MPC" in out and "MSE3" in out
+    assert not list(tmp_path.glob("*.png"))
+    assert main(["scenario", "no-such-case"]) == 2
+    assert "paper-case1" in capsys.readouterr().err
+    assert main(["scenario", "paper-case1", "--vehicle", "no-such-quad"]) == 2
+    assert "mueller2014" in capsys.readouterr().err
+    assert main(["scenario", "--list"]) == 0
+    assert "paper-case2" in capsys.readouterr().out
+
+
+def test_paper_command_json(tmp_path: Path, fake_runner: list, capsys: pytest.CaptureFixture) -> None:
+    from fcsim.cli import main
+
+    assert main(["paper", "--json", "--out", str(tmp_path)]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert len(fake_runner) == 8
+    assert set(doc["scores"]) == {"mueller2014", "paper_table2"}
+    entry = doc["scores"]["mueller2014"]["paper-case1"]["lqi"]
+    assert entry["mse3"] > 0 and "rmse3" in entry and entry["outcome"] == "COMPLETED"
+    assert doc["paper"]["mse"]["paper-case1"]["lqi"] == 0.1385
+    eq = doc["equilibria"]["mueller2014"]["paper-case1"]
+    if "error" not in eq:  # the hover solver recomputes the paper's equilibrium
+        assert eq["thrust_n"] == pytest.approx([2.0403, 1.0202, 2.0403, 0.0], abs=1e-3)
+    assert (tmp_path / "paper_table.json").exists()
+    assert (tmp_path / "paper-case2_paper_table2_position_error.png").exists()
+
+
+def test_paper_command_tables(tmp_path: Path, fake_runner: list, capsys: pytest.CaptureFixture) -> None:
+    from fcsim.cli import main
+
+    assert main(["paper", "--vehicles", "mueller2014", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert len(fake_runner) == 4
+    assert "0.1385" in out and "0.5266" in out and "0.2978" in out and "0.3462" in out
+    assert "2.04" in out and "30.1435" in out
+    assert main(["paper", "--vehicles", "mueller2014,bogus"]) == 2
