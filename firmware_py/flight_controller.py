@@ -10,7 +10,7 @@ It sees only sensor frames and commands, never the simulator's state.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -139,6 +139,7 @@ class FlightController:
         else:
             self.supervisor.update_spin(sensor.angular_rate_rad_s[2], sensor.time_s)
             self._drain_messages()
+            self._schedule_position_loop(abs(float(sensor.angular_rate_rad_s[2])))
             thrust = self.reduced.step(R, sensor.angular_rate_rad_s, force, self.supervisor.phase)
             self.n_body = self.reduced.n_body
         return self._output(sensor.seq, thrust, armed=True)
@@ -152,6 +153,13 @@ class FlightController:
         total = max(total, 0.0)
         self.n_body = R.T @ direction
         return self.mixer.mix(total, torque, rate[2])
+
+    def _schedule_position_loop(self, spin_rate: float) -> None:
+        """Keep the position loop slower than the reduced-attitude loop at the current spin rate."""
+        ceiling = self.settings.failure_position.natural_frequency_rad_s
+        w_n = round(self.reduced.outer_loop_frequency(spin_rate, ceiling), 2)
+        if w_n != self.position.gains.natural_frequency_rad_s:
+            self.position.set_gains(replace(self.settings.failure_position, natural_frequency_rad_s=w_n))
 
     def _reconfigure(self) -> None:
         from firmware_py.control.reduced_attitude import build_reduced_attitude_controller

@@ -23,7 +23,7 @@ from numba import njit
 
 from firmware_py.airframe import Airframe
 from firmware_py.control.attitude import limit_tilt
-from firmware_py.control.hover import RelaxedHover, solve_relaxed_hover
+from firmware_py.control.hover import HoverError, RelaxedHover, solve_relaxed_hover
 from firmware_py.control.linearize import is_stabilisable, linearize, with_integrators, with_motor_lag
 from firmware_py.control.lqi import BrysonLimits, bryson_weights, design_lqi, discretise
 from firmware_py.control.mpc import ReducedAttitudeMPC
@@ -46,6 +46,8 @@ class ReducedAttitudeTuning:
     min_axis_z: float = 0.3  # lower bound on n_z when dividing the force by it
     schedule: ScheduleSettings = field(default_factory=ScheduleSettings)
     mpc_grid_stride: int = 3  # the MPC keeps a QP at every this-many schedule points
+    max_tilt_rate_rad_s: float = 8.0  # slew limit of the desired thrust direction
+    time_scale_separation: float = 2.5  # inner-loop decay rate / outer-loop natural frequency, at least
     max_gain: float = 1e3  # design points whose LQI gain exceeds this (N per state unit) are left out
 
 
@@ -77,6 +79,7 @@ class OperatingPoint:
     thrust_bar: np.ndarray  # (4,) N at m g
     K: np.ndarray  # LQI gain, u = -K x
     mpc: ReducedAttitudeMPC | None = None
+    bandwidth_rad_s: float = 0.0  # slowest closed-loop attitude decay rate (integrator modes left out), 1/s
 
     @property
     def thrust_total(self) -> float:
@@ -182,7 +185,7 @@ class ReducedAttitudeController:
         pair = np.array(sorted(i - 1 for i in hover.pair), dtype=np.int64)
         self._pair = (int(pair[0]), int(pair[1]))
         T = np.ascontiguousarray(model.allocation)
-        spin_grid = np.arange(0.0, r_on + 1e-9, t.schedule.step_rad_s)
+        spin_grid = np.arange(0.5 * t.schedule.step_rad_s, r_on + 1e-9, t.schedule.step_rad_s)
         self.spin_up = self._family(pair, T[:, :1], [], spin_grid, lambda r: 0.0)
         integrated = self._integrators(model)
         self.flight = self._family(
@@ -200,6 +203,7 @@ class ReducedAttitudeController:
         self.saturated = False
         self._tick = 0
         self._family_now: Family | None = None
+        self._n_cmd: np.ndarray | None = None
 
     def _integrators(self, model) -> list[int]:
         """Integrators on both axis errors with two inputs; with one input, on the one that keeps the
@@ -236,7 +240,10 @@ class ReducedAttitudeController:
 
     def _design(self, spin_rate, rho, running, T, integrated, with_mpc) -> OperatingPoint | None:
         a, t, dt = self.airframe, self.tuning, self.dt
-        point = quasi_hover(a, self.hover, spin_rate, rho)
+        try:
+            point = quasi_hover(a, self.hover, spin_rate, rho)
+        except HoverError:  # no quasi-equilibrium near the rate where c̄ = 0 (full inertia tensors)
+            return None
         model = linearize(a, point, method="exact")
         A_aug, B_aug = _augment(model, running, T, integrated, a.motor_time_constant_s)
         Q, R = bryson_weights(2, 2, len(running), len(integrated), T.shape[1], t.bryson)
@@ -249,7 +256,27 @@ class ReducedAttitudeController:
             return None
         mpc = self._design_mpc(A_aug, B_aug, Q, R) if with_mpc else None
         s_bar = np.array([*point.omega_rad_s[:2], *point.axis[:2]])
-        return OperatingPoint(spin_rate, point, s_bar, point.thrust_n.copy(), K, mpc)
+        poles = np.log(np.linalg.eigvals(Ad - Bd @ K).astype(complex)) / dt
+        attitude = sorted(poles, key=abs)[len(integrated):]
+        bandwidth = float(min(-p.real for p in attitude))
+        return OperatingPoint(spin_rate, point, s_bar, point.thrust_n.copy(), K, mpc, bandwidth)
+
+    def _slew(self, target: np.ndarray) -> np.ndarray:
+        """The desired direction moved toward target at no more than the tilt-rate limit (rad/s): a step in
+        the position reference must not become a step in the reduced-attitude reference."""
+        if self._n_cmd is None:
+            self._n_cmd = target
+            return target
+        step = self.tuning.max_tilt_rate_rad_s * self.dt
+        angle = math.acos(min(1.0, float(self._n_cmd @ target)))
+        if angle > step:
+            # Rotate toward target by `step` along the great circle.
+            w = math.sin(step) / math.sin(angle)
+            v = math.sin(angle - step) / math.sin(angle)
+            target = v * self._n_cmd + w * target
+            target = target / np.linalg.norm(target)
+        self._n_cmd = target
+        return target
 
     def _input_bounds(self, f_nom: np.ndarray, opposite: int, n_u: int) -> tuple[np.ndarray, np.ndarray]:
         """Bounds on u (N) matching what _allocate can deliver: u1 within the pair's thrust span, u2 within
@@ -285,6 +312,12 @@ class ReducedAttitudeController:
         """Start the motor-lag model from the thrusts being commanded when the controller takes over."""
         self.f_est[:] = thrust_now_n
 
+    def outer_loop_frequency(self, spin_rate: float, ceiling: float) -> float:
+        """Natural frequency (rad/s) the position loop may use at |r| = spin_rate: the inner loop's slowest
+        attitude mode divided by the time-scale separation, at most `ceiling`."""
+        bandwidth = self.flight.nearest(spin_rate).bandwidth_rad_s
+        return float(np.clip(bandwidth / self.tuning.time_scale_separation, 0.5, ceiling))
+
     def step(self, R: np.ndarray, rate: np.ndarray, force_world: np.ndarray, phase: Phase) -> np.ndarray:
         family = self.spin_up if phase is Phase.SPIN_UP else self.flight
         if family is not self._family_now:
@@ -303,7 +336,7 @@ class ReducedAttitudeController:
         t = self.tuning
         a = self.airframe
         fmag = float(np.linalg.norm(force_world))
-        n_world = limit_tilt(force_world, t.max_tilt_rad)
+        n_world = self._slew(limit_tilt(force_world, t.max_tilt_rad))
         spin = abs(float(rate[2]))
         point = family.nearest(spin)
         # Sum F such that its component along n_des carries the demanded force: sum F = |f| / n_z.

@@ -4,7 +4,7 @@ After a failure the body spins up from r = 0 toward the relaxed hover's r̄ with
 (about 2 s), so for seconds the vehicle flies far from the equilibrium that the paper linearises about; and the
 coupling constant c̄(r) = ((I_xx - I_zz) r - Ipzz ω_Σ) / I_xx changes sign at a low spin rate (8 rad/s for
 mueller2014), where one input alone loses control of the rates. The schedule holds, on a grid of spin rates, a
-quasi-equilibrium (p̄, q̄, n̄, F̄) with r held — ω̇_x = ω̇_y = 0, n ∥ ω, (ΣF) n_z = m g — and the LQI gain
+quasi-equilibrium (p̄, q̄, n̄, F̄) with r held — ω̇_x = ω̇_y = 0 (ṙ free), n ∥ ω, (ΣF) n_z = m g — and the LQI gain
 designed about it. In Case I the opposite rotor's share ρ(r) ramps from 0 at the switch-on rate to ρ̄ at r̄,
 so the quasi-equilibria join the spin-up (ρ = 0, on the pair alone) continuously to the relaxed hover.
 """
@@ -17,7 +17,7 @@ import numpy as np
 from scipy.optimize import fsolve
 
 from firmware_py.airframe import Airframe
-from firmware_py.control.hover import HoverError, RelaxedHover, angular_acceleration, running_mask
+from firmware_py.control.hover import HoverError, RelaxedHover, rotor_torque, running_mask, signed_rotor_speed_sum
 
 
 @dataclass(frozen=True)
@@ -66,19 +66,23 @@ def quasi_hover(airframe: Airframe, hover: RelaxedHover, spin_rate: float, rho: 
         pattern[hover.opposite - 1] = rho
     running = running_mask(hover.failed)
     weight = airframe.weight_n
+    inertia = airframe.inertia_kg_m2
 
     def residual(x: np.ndarray) -> np.ndarray:
         f_a, p, q = x
         thrust = pattern * f_a
         omega = np.array([p, q, r])
-        wdot = angular_acceleration(airframe, omega, thrust, running)
+        # I wdot = rhs with wdot = (0, 0, rdot): the transverse rows, less what the yaw acceleration needs.
+        h = airframe.propeller_inertia_zz_kg_m2 * signed_rotor_speed_sum(airframe, thrust, running)
+        rhs = rotor_torque(airframe, thrust, r) - np.cross(omega, inertia @ omega + np.array([0.0, 0.0, h]))
+        transverse = rhs[:2] - inertia[:2, 2] / inertia[2, 2] * rhs[2]
         norm = np.linalg.norm(omega)
         n_z = abs(r) / norm if norm > 1e-12 else 1.0
-        return np.array([wdot[0], wdot[1], (thrust.sum() * n_z - weight) / weight])
+        return np.array([*(transverse / (airframe.arm_length_m * weight)), (thrust.sum() * n_z - weight) / weight])
 
     x0 = np.array([weight / pattern.sum(), 0.0, 0.0])
-    x, info, ok, msg = fsolve(residual, x0, full_output=True, xtol=1e-12)
-    if ok != 1 or np.max(np.abs(residual(x))) > 1e-8:
+    x, _, _, msg = fsolve(residual, x0, full_output=True, xtol=1e-12)
+    if np.max(np.abs(residual(x))) > 1e-8:  # judged by the residual: at r = 0 fsolve may report no progress
         raise HoverError(f"no quasi-equilibrium at r = {r:.2f} rad/s: {msg}")
     omega = np.array([x[1], x[2], r])
     norm = float(np.linalg.norm(omega))
