@@ -297,3 +297,32 @@ def lowest_foot_height(x: np.ndarray, k: np.ndarray) -> float:
         h = x[2] + R[2, 0] * rb[0] + R[2, 1] * rb[1] + R[2, 2] * rb[2]
         lowest = min(lowest, h)
     return lowest
+
+
+@njit(cache=True)
+def sensor_readings(x, lam, k, wind, normals, sigma):
+    """Noisy sensor arrays from the state: position, velocity, attitude, gyro, accelerometer, rotor speeds.
+
+    normals: (15,) standard normal draws; sigma: (5,) one-sigma noise of position (m), velocity (m/s),
+    attitude (rad, small rotation about each body axis), gyro (rad/s), accelerometer (m/s^2).
+    The accelerometer reads (acceleration + g e3) in body axes, contact and drag included.
+    """
+    thrust = x[13:17].copy()
+    dx = derivative(x, thrust, lam, k, wind)
+    R = rotation_matrix(x[6:10])
+    acc_w = dx[3:6].copy()
+    acc_w[2] += k[K_GRAVITY]
+    pos = x[0:3] + sigma[0] * normals[0:3]
+    vel = x[3:6] + sigma[1] * normals[3:6]
+    rate = x[10:13] + sigma[3] * normals[9:12]
+    accel = R.T @ acc_w + sigma[4] * normals[12:15]
+    q = x[6:10]
+    h0, h1, h2 = 0.5 * sigma[2] * normals[6], 0.5 * sigma[2] * normals[7], 0.5 * sigma[2] * normals[8]
+    quat = np.empty(4)
+    quat[0] = q[0] - q[1] * h0 - q[2] * h1 - q[3] * h2
+    quat[1] = q[0] * h0 + q[1] + q[2] * h2 - q[3] * h1
+    quat[2] = q[0] * h1 - q[1] * h2 + q[2] + q[3] * h0
+    quat[3] = q[0] * h2 + q[1] * h1 - q[2] * h0 + q[3]
+    quat /= math.sqrt(quat[0] ** 2 + quat[1] ** 2 + quat[2] ** 2 + quat[3] ** 2)
+    speeds = np.sqrt(np.maximum(x[13:17], 0.0) / k[K_KT])
+    return pos, vel, quat, rate, accel, speeds

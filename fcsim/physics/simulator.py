@@ -30,16 +30,8 @@ class Touchdown:
     body_z_tilt_deg: float  # angle between body z and world z
 
 
-def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product a (x) b of quaternions (w, x, y, z)."""
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return np.array([
-        aw * bw - ax * bx - ay * by - az * bz,
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-    ])
+_NO_DRAWS = np.zeros(15)
+_NO_SIGMA = np.zeros(5)
 
 
 class Simulator:
@@ -57,6 +49,9 @@ class Simulator:
         self.airframe = airframe
         self.wind = wind or Wind()
         self.noise = noise
+        self._sigma = np.array(
+            [noise.position_m, noise.velocity_m_s, noise.attitude_rad, noise.gyro_rad_s, noise.accel_m_s2]
+        )
         self.dt = 1.0 / physics_rate_hz
         self.params = dyn.pack_params(airframe, self.wind.drag_n_s_m)
         rng = np.random.default_rng(seed)
@@ -147,27 +142,12 @@ class Simulator:
 
     def specific_force_body(self) -> np.ndarray:
         """Accelerometer truth: (acceleration + g e3) in body axes (m/s^2), contact and drag included."""
-        thrust = self.state[13:17].copy()
-        dx = dyn.derivative(self.state, thrust, self.effectiveness, self.params, self._wind)
-        R = dyn.rotation_matrix(self.state[6:10])
-        accel = dx[3:6].copy()
-        accel[2] += self.params[dyn.K_GRAVITY]
-        return R.T @ accel
+        return dyn.sensor_readings(self.state, self.effectiveness, self.params, self._wind, _NO_DRAWS, _NO_SIGMA)[4]
 
     def sensor_frame(self, seq: int) -> SensorFrame:
         """Noisy measurements of the current state (the flight controller's only view of it)."""
-        s = self.state
-        noise = self.noise
-        pos, vel, quat, rate = s[0:3].copy(), s[3:6].copy(), s[6:10].copy(), s[10:13].copy()
-        accel = self.specific_force_body()
-        if noise.enabled:
-            n = self._sensor_rng.standard_normal(15)
-            pos += noise.position_m * n[0:3]
-            vel += noise.velocity_m_s * n[3:6]
-            half = 0.5 * noise.attitude_rad * n[6:9]
-            quat = quat_multiply(quat, np.array([1.0, half[0], half[1], half[2]]))
-            quat /= np.linalg.norm(quat)
-            rate += noise.gyro_rad_s * n[9:12]
-            accel = accel + noise.accel_m_s2 * n[12:15]
-        speeds = np.sqrt(np.maximum(s[13:17], 0.0) / self.airframe.thrust_coefficient_n_s2)
+        draws = self._sensor_rng.standard_normal(15) if self.noise.enabled else _NO_DRAWS
+        pos, vel, quat, rate, accel, speeds = dyn.sensor_readings(
+            self.state, self.effectiveness, self.params, self._wind, draws, self._sigma
+        )
         return SensorFrame(seq, self.time_s, pos, vel, quat, rate, accel, speeds)

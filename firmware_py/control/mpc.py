@@ -43,14 +43,20 @@ class ReducedAttitudeMPC:
         H = Gamma.T @ Qbar @ Gamma + np.kron(np.eye(horizon), R)
         H = 0.5 * (H + H.T)
         self._F = np.ascontiguousarray(Gamma.T @ Qbar @ Phi)  # q = F x0
-        Acon = sp.eye(horizon * m, format="csc")
+        self._H = sp.triu(sp.csc_matrix(H), format="csc")
+        self._fallback_K = None
+        self.reset()
+
+    def reset(self) -> None:
+        """A fresh solver: no warm start, no statistics (so every flight is reproducible on its own)."""
+        n_var = self.N * self.m
         self.solver = osqp.OSQP()
         self.solver.setup(
-            P=sp.triu(sp.csc_matrix(H), format="csc"),
-            q=np.zeros(horizon * m),
-            A=Acon,
-            l=-np.ones(horizon * m),
-            u=np.ones(horizon * m),
+            P=self._H,
+            q=np.zeros(n_var),
+            A=sp.eye(n_var, format="csc"),
+            l=-np.ones(n_var),
+            u=np.ones(n_var),
             warm_starting=True,
             polishing=False,
             verbose=False,
@@ -61,7 +67,6 @@ class ReducedAttitudeMPC:
         )
         self.solve_times_s: list[float] = []
         self.failures = 0
-        self._fallback_K = None
 
     def set_fallback(self, K: np.ndarray) -> None:
         """Gain used if OSQP does not return a solution (u = -K x, clipped by the caller)."""

@@ -13,8 +13,11 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from firmware_py.airframe import GRAVITY
+
+_ZERO3 = np.zeros(3)
 
 
 @dataclass(frozen=True)
@@ -31,12 +34,42 @@ class PositionGains:
     max_speed_m_s: float = 5.0
 
 
+@njit(cache=True)
 def sqrt_profile(error: float, gain: float, accel: float) -> float:
     """Velocity demand (m/s) for a position error (m): linear near zero, sqrt(2 a |e|) far away."""
     linear_limit = accel / (gain * gain)
     if abs(error) <= linear_limit:
         return gain * error
     return math.copysign(math.sqrt(2.0 * accel * (abs(error) - 0.5 * linear_limit)), error)
+
+
+@njit(cache=True)
+def _acceleration(pos, vel, target, vff, integral, dt, integrate, kp, kv, p):
+    """Desired acceleration (m/s^2, world); updates `integral` in place. p: packed PositionGains limits."""
+    a_h, a_up, a_down, frac, ki, i_lim, i_zone, v_max = p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7]
+    ex, ey, ez = target[0] - pos[0], target[1] - pos[1], target[2] - pos[2]
+    v_cmd = np.zeros(3)
+    dist = math.hypot(ex, ey)
+    if dist > 1e-9:
+        speed = min(sqrt_profile(dist, kp, a_h * frac), v_max)
+        v_cmd[0] = speed * ex / dist
+        v_cmd[1] = speed * ey / dist
+    vert = (a_up if ez < 0 else a_down) * frac
+    v_cmd[2] = max(-v_max, min(v_max, sqrt_profile(ez, kp, vert)))
+    if integrate:
+        err = (ex, ey, ez)
+        for i in range(3):
+            if abs(err[i]) < i_zone:
+                integral[i] = max(-i_lim, min(i_lim, integral[i] + ki * err[i] * dt))
+    accel = np.empty(3)
+    for i in range(3):
+        accel[i] = kv * (v_cmd[i] + vff[i] - vel[i]) + integral[i]
+    h = math.hypot(accel[0], accel[1])
+    if h > a_h:
+        accel[0] *= a_h / h
+        accel[1] *= a_h / h
+    accel[2] = min(max(accel[2], -a_down), a_up)
+    return accel
 
 
 class PositionController:
@@ -48,6 +81,11 @@ class PositionController:
 
     def set_gains(self, gains: PositionGains) -> None:
         self.gains = gains
+        self._packed = np.array([
+            gains.max_horizontal_accel_m_s2, gains.max_up_accel_m_s2, gains.max_down_accel_m_s2,
+            gains.profile_accel_fraction, gains.integral_gain, gains.integral_limit_m_s2, gains.integral_zone_m,
+            gains.max_speed_m_s,
+        ])
         # Cascade: v_cmd = kp e, a = kv (v_cmd - v)  ->  w_n^2 = kp kv, 2 zeta w_n = kv.
         self.kv = 2.0 * gains.damping * gains.natural_frequency_rad_s
         self.kp = gains.natural_frequency_rad_s / (2.0 * gains.damping)
@@ -64,38 +102,10 @@ class PositionController:
         velocity_ff: np.ndarray | None = None,
         integrate: bool = True,
     ) -> np.ndarray:
-        """Desired acceleration (m/s^2, world) toward target (m), with velocity (m/s)."""
-        g = self.gains
-        err = target - position
-        horiz_accel = g.max_horizontal_accel_m_s2 * g.profile_accel_fraction
-        ex, ey = float(err[0]), float(err[1])
-        dist = math.hypot(ex, ey)
-        v_cmd = np.zeros(3)
-        if dist > 1e-9:
-            speed = min(sqrt_profile(dist, self.kp, horiz_accel), g.max_speed_m_s)
-            v_cmd[0] = speed * ex / dist
-            v_cmd[1] = speed * ey / dist
-        ez = float(err[2])
-        vert_accel = (g.max_up_accel_m_s2 if ez < 0 else g.max_down_accel_m_s2) * g.profile_accel_fraction
-        v_cmd[2] = max(-g.max_speed_m_s, min(g.max_speed_m_s, sqrt_profile(ez, self.kp, vert_accel)))
-        if velocity_ff is not None:
-            v_cmd += velocity_ff
-        if integrate:
-            for i in range(3):
-                if abs(err[i]) < g.integral_zone_m:
-                    self.integral[i] += g.integral_gain * err[i] * dt
-            np.clip(self.integral, -g.integral_limit_m_s2, g.integral_limit_m_s2, out=self.integral)
-        accel = self.kv * (v_cmd - velocity) + self.integral
-        return self.limit(accel)
-
-    def limit(self, accel: np.ndarray) -> np.ndarray:
-        """Clip a desired acceleration to the horizontal and vertical limits (m/s^2)."""
-        g = self.gains
-        h = math.hypot(accel[0], accel[1])
-        if h > g.max_horizontal_accel_m_s2:
-            accel[0:2] *= g.max_horizontal_accel_m_s2 / h
-        accel[2] = min(max(accel[2], -g.max_down_accel_m_s2), g.max_up_accel_m_s2)
-        return accel
+        """Desired acceleration (m/s^2, world) toward target (m), with velocity (m/s) and a velocity feed-forward."""
+        vff = _ZERO3 if velocity_ff is None else velocity_ff
+        return _acceleration(position, velocity, target, vff, self.integral, dt, integrate, self.kp, self.kv,
+                             self._packed)
 
 
 def thrust_vector(accel_world: np.ndarray, mass_kg: float) -> np.ndarray:

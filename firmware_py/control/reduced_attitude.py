@@ -15,6 +15,7 @@ until the body spins fast enough (Mueller & D'Andrea switch at about 10 rad/s).
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass, field
 
@@ -52,9 +53,38 @@ class ReducedAttitudeTuning:
 
 
 @njit(cache=True)
-def _reduced_state(R, rate, n_world, s_bar, f_est, f_nom, running, z):
-    """x = (s - s̄, dF of running rotors, z): the design model's state; also n in body axes."""
+def _desired_direction(force_world, previous, max_tilt_rad, max_step_rad):
+    """Unit desired thrust direction (world) from the demanded force, tilt-limited and slewed from `previous`
+    by at most max_step_rad (a step in the position reference must not become a step in the attitude
+    reference); also |force| (N)."""
+    fmag = math.sqrt(force_world[0] ** 2 + force_world[1] ** 2 + force_world[2] ** 2)
+    target = limit_tilt(force_world, max_tilt_rad)
+    if previous is None:
+        return target, fmag
+    cos = min(1.0, previous[0] * target[0] + previous[1] * target[1] + previous[2] * target[2])
+    angle = math.acos(cos)
+    if angle > max_step_rad:
+        w = math.sin(max_step_rad) / math.sin(angle)
+        v = math.sin(angle - max_step_rad) / math.sin(angle)
+        target = v * previous + w * target
+        target /= math.sqrt(target[0] ** 2 + target[1] ** 2 + target[2] ** 2)
+    return target, fmag
+
+
+@njit(cache=True)
+def _integrate(z, x, integrated, dt):
+    """Integrators on the axis errors: z += dt * x[integrated]."""
+    for j in range(integrated.shape[0]):
+        z[j] += dt * x[integrated[j]]
+
+
+@njit(cache=True)
+def _reduced_state(R, rate, n_world, fmag, min_axis_z, s_bar, thrust_bar, f_est, running, z):
+    """The design model's state x = (s - s̄, dF of running rotors, z), n in body axes, and the nominal rotor
+    thrusts f_nom (N): thrust_bar scaled so that sum F = |f| / n_z carries the demanded force along n."""
     n_b = R.T @ n_world
+    scale = fmag / max(n_b[2], min_axis_z) / thrust_bar.sum()
+    f_nom = thrust_bar * scale
     k = running.shape[0]
     x = np.empty(4 + k + z.shape[0])
     x[0] = rate[0] - s_bar[0]
@@ -66,7 +96,7 @@ def _reduced_state(R, rate, n_world, s_bar, f_est, f_nom, running, z):
         x[4 + j] = f_est[i] - f_nom[i]
     for j in range(z.shape[0]):
         x[4 + k + j] = z[j]
-    return x, n_b
+    return x, n_b, f_nom
 
 
 @dataclass
@@ -96,12 +126,14 @@ class Family:
     points: list[OperatingPoint]
 
     def __post_init__(self) -> None:
-        self.grid = np.array([pt.spin_rate_rad_s for pt in self.points])
+        self.grid = [pt.spin_rate_rad_s for pt in self.points]
         self.mpc_points = [pt for pt in self.points if pt.mpc is not None]
+        self.integrated_array = np.array(self.integrated, dtype=np.int64)
+        # Midpoints between grid points: the nearest point is found by bisection.
+        self._bounds = [0.5 * (a + b) for a, b in zip(self.grid[:-1], self.grid[1:], strict=True)]
 
     def nearest(self, spin_rate: float) -> OperatingPoint:
-        i = int(np.argmin(np.abs(self.grid - spin_rate)))
-        return self.points[i]
+        return self.points[bisect.bisect_left(self._bounds, spin_rate)]
 
     def nearest_mpc(self, spin_rate: float) -> OperatingPoint:
         return min(self.mpc_points, key=lambda pt: abs(pt.spin_rate_rad_s - spin_rate))
@@ -158,6 +190,18 @@ def _allocate(f_nom, delta, pair_a, pair_b, opposite, lo, hi):
     return cmd, saturated
 
 
+# Gain schedules depend only on the airframe, the failure, the period and the tuning: designed once per
+# process (as an autopilot would at boot) and shared; the MPC solvers' warm starts are reset for each user.
+_SCHEDULES: dict[tuple, tuple[Family, Family]] = {}
+
+
+def _airframe_key(airframe: Airframe) -> tuple:
+    return tuple(
+        v.tobytes() if isinstance(v := getattr(airframe, name), np.ndarray) else v
+        for name in airframe.__dataclass_fields__
+    )
+
+
 class ReducedAttitudeController:
     """Rotor thrusts (N) from the body attitude, body rates and the demanded force, for one failure case.
 
@@ -184,18 +228,25 @@ class ReducedAttitudeController:
         self.switch_on_rate_rad_s = r_on = switch_on_rate(airframe, hover, t.schedule)
         pair = np.array(sorted(i - 1 for i in hover.pair), dtype=np.int64)
         self._pair = (int(pair[0]), int(pair[1]))
-        T = np.ascontiguousarray(model.allocation)
-        spin_grid = np.arange(0.5 * t.schedule.step_rad_s, r_on + 1e-9, t.schedule.step_rad_s)
-        self.spin_up = self._family(pair, T[:, :1], [], spin_grid, lambda r: 0.0)
-        integrated = self._integrators(model)
-        self.flight = self._family(
-            np.array(model.running_indices, dtype=np.int64),
-            T,
-            integrated,
-            spin_rate_grid(airframe, hover, t.schedule),
-            lambda r: rho_at(hover, r, r_on),
-        )
-        self.z = np.zeros(len(integrated))
+        self._opposite = hover.opposite - 1 if hover.opposite else -1
+        key = (_airframe_key(airframe), hover.failed, hover.rho, dt, kind, t)
+        if key not in _SCHEDULES:
+            T = np.ascontiguousarray(model.allocation)
+            spin_grid = np.arange(0.5 * t.schedule.step_rad_s, r_on + 1e-9, t.schedule.step_rad_s)
+            spin_up = self._family(pair, T[:, :1], [], spin_grid, lambda r: 0.0)
+            flight = self._family(
+                np.array(model.running_indices, dtype=np.int64),
+                T,
+                self._integrators(model),
+                spin_rate_grid(airframe, hover, t.schedule),
+                lambda r: rho_at(hover, r, r_on),
+            )
+            _SCHEDULES[key] = (spin_up, flight)
+        self.spin_up, self.flight = _SCHEDULES[key]
+        for family in (self.spin_up, self.flight):
+            for point in family.mpc_points:
+                point.mpc.reset()
+        self.z = np.zeros(len(self.flight.integrated))
         self.f_est = np.zeros(4)  # the thrust each rotor is believed to produce (motor-lag model), N
         self.lag = math.exp(-dt / airframe.motor_time_constant_s)
         self.u = np.zeros(model.n_inputs)
@@ -261,23 +312,6 @@ class ReducedAttitudeController:
         bandwidth = float(min(-p.real for p in attitude))
         return OperatingPoint(spin_rate, point, s_bar, point.thrust_n.copy(), K, mpc, bandwidth)
 
-    def _slew(self, target: np.ndarray) -> np.ndarray:
-        """The desired direction moved toward target at no more than the tilt-rate limit (rad/s): a step in
-        the position reference must not become a step in the reduced-attitude reference."""
-        if self._n_cmd is None:
-            self._n_cmd = target
-            return target
-        step = self.tuning.max_tilt_rate_rad_s * self.dt
-        angle = math.acos(min(1.0, float(self._n_cmd @ target)))
-        if angle > step:
-            # Rotate toward target by `step` along the great circle.
-            w = math.sin(step) / math.sin(angle)
-            v = math.sin(angle - step) / math.sin(angle)
-            target = v * self._n_cmd + w * target
-            target = target / np.linalg.norm(target)
-        self._n_cmd = target
-        return target
-
     def _input_bounds(self, f_nom: np.ndarray, opposite: int, n_u: int) -> tuple[np.ndarray, np.ndarray]:
         """Bounds on u (N) matching what _allocate can deliver: u1 within the pair's thrust span, u2 within
         the opposite rotor's limits (down to stopped when its share is below the floor)."""
@@ -330,32 +364,26 @@ class ReducedAttitudeController:
         self._tick += 1
         return cmd
 
-    def _control(
-        self, family: Family, R: np.ndarray, rate: np.ndarray, force_world: np.ndarray
-    ) -> np.ndarray:
+    def _control(self, family: Family, R: np.ndarray, rate: np.ndarray, force_world: np.ndarray) -> np.ndarray:
         t = self.tuning
         a = self.airframe
-        fmag = float(np.linalg.norm(force_world))
-        n_world = self._slew(limit_tilt(force_world, t.max_tilt_rad))
+        n_world, fmag = _desired_direction(force_world, self._n_cmd, t.max_tilt_rad, t.max_tilt_rate_rad_s * self.dt)
+        self._n_cmd = n_world
         spin = abs(float(rate[2]))
         point = family.nearest(spin)
-        # Sum F such that its component along n_des carries the demanded force: sum F = |f| / n_z.
-        scale = fmag / max(float(R[:, 2] @ n_world), t.min_axis_z) / point.thrust_total
-        f_nom = point.thrust_bar * scale
-        run = family.running
-        x, n_b = _reduced_state(R, rate, n_world, point.s_bar, self.f_est, f_nom, run, self.z)
+        x, n_b, f_nom = _reduced_state(R, rate, n_world, fmag, t.min_axis_z, point.s_bar, point.thrust_bar,
+                                       self.f_est, family.running, self.z)
         self.n_body = n_b
+        opposite = self._opposite if len(family.running) == 3 else -1
         if self.kind == "lqi":
             self.u = -point.K @ x
-        opposite = self.hover.opposite - 1 if (self.hover.opposite and len(run) == 3) else -1
-        if self.kind == "mpc" and self._tick % t.mpc_period_ticks == 0:
+        elif self._tick % t.mpc_period_ticks == 0:
             lower, upper = self._input_bounds(f_nom, opposite, family.T.shape[1])
             self.u = family.nearest_mpc(spin).mpc.solve(x, lower, upper)
-        cmd, self.saturated = _allocate(
-            f_nom, family.T @ self.u, self._pair[0], self._pair[1], opposite, a.thrust_min_n, a.thrust_max_n
-        )
-        if not self.saturated and len(family.integrated):
-            self.z += self.dt * x[family.integrated]
+        cmd, self.saturated = _allocate(f_nom, family.T @ self.u, self._pair[0], self._pair[1], opposite,
+                                        a.thrust_min_n, a.thrust_max_n)
+        if not self.saturated:
+            _integrate(self.z, x, family.integrated_array, self.dt)
         return cmd
 
 
