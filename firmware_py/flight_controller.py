@@ -24,7 +24,9 @@ from firmware_py.control.attitude import (
     limit_tilt,
     quat_to_matrix,
 )
+from firmware_py.control.hover import HoverError
 from firmware_py.control.position import PositionController, PositionGains, thrust_vector
+from firmware_py.control.reduced_attitude import build_reduced_attitude_controller
 from firmware_py.frames import ActuatorFrame, SensorFrame
 from firmware_py.supervisor import Configuration, Supervisor
 
@@ -162,14 +164,17 @@ class FlightController:
             self.position.set_gains(replace(self.settings.failure_position, natural_frequency_rad_s=w_n))
 
     def _reconfigure(self) -> None:
-        from firmware_py.control.reduced_attitude import build_reduced_attitude_controller
-
         config = self.supervisor.configuration
         failed = self.supervisor.failed
         if config in (Configuration.ONE_ROTOR_LOST, Configuration.TWO_OPPOSING_LOST):
-            self.reduced = build_reduced_attitude_controller(
-                self.airframe, failed, self.settings, self.dt, kind=self.settings.reduced_attitude
-            )
+            try:
+                self.reduced = build_reduced_attitude_controller(
+                    self.airframe, failed, self.settings, self.dt, kind=self.settings.reduced_attitude
+                )
+            except HoverError as exc:
+                self.supervisor.give_up(f"no relaxed hover for this airframe: {exc}", self.time_s)
+                self._drain_messages()
+                return
             self.reduced.prime(self.last_command)
             self.supervisor.spin_up_rate_rad_s = self.reduced.switch_on_rate_rad_s
             self.n_bar = self.reduced.hover.axis.copy()

@@ -86,6 +86,12 @@ class Supervisor:
             self.events.append(SupervisorEvent(time_s, f"phase: {Phase.SPIN_UP.value}"))
         return True
 
+    def give_up(self, reason: str, time_s: float) -> None:
+        """No controller can fly the remaining rotors: stop them (the configuration says why)."""
+        self.configuration = Configuration.UNCONTROLLABLE
+        self.phase = Phase.NOMINAL
+        self.events.append(SupervisorEvent(time_s, f"{Configuration.UNCONTROLLABLE.sentence}: {reason}", True))
+
     def update_spin(self, yaw_rate_rad_s: float, time_s: float) -> None:
         """Leave the spin-up phase once the body spins fast enough."""
         if self.phase is Phase.SPIN_UP and abs(yaw_rate_rad_s) >= self.spin_up_rate_rad_s:
