@@ -51,7 +51,11 @@ class GustProcess:
     def advance(self, dt: float) -> np.ndarray:
         """Wind velocity (m/s, world) for the next dt seconds."""
         w = self.wind
-        if w.gust_std_m_s > 0:
-            a = math.exp(-dt / w.gust_time_constant_s)
-            self.state = a * self.state + w.gust_std_m_s * math.sqrt(1 - a * a) * self.rng.standard_normal(3)
-        return np.asarray(w.mean_m_s, dtype=float) + self.state
+        if w.gust_std_m_s <= 0:
+            return self._mean
+        a = math.exp(-dt / w.gust_time_constant_s)
+        self.state = a * self.state + w.gust_std_m_s * math.sqrt(1 - a * a) * self.rng.standard_normal(3)
+        return self._mean + self.state
+
+    def __post_init__(self) -> None:
+        self._mean = np.asarray(self.wind.mean_m_s, dtype=float)

@@ -64,6 +64,7 @@ class Simulator:
         self.touchdowns: list[Touchdown] = []
         self._airborne = False
         self._last_cmd = np.zeros(4)
+        self._before = np.empty(dyn.STATE_SIZE)  # state before the step of a touchdown
         self._wind = np.asarray(self.wind.mean_m_s, dtype=float)
         self.place_on_ground()
 
@@ -104,7 +105,7 @@ class Simulator:
         steps = int(round(duration_s / self.dt))
         self._last_cmd = np.asarray(thrust_cmd_n, dtype=float)
         self._wind = self._gusts.advance(steps * self.dt)
-        before = np.empty(dyn.STATE_SIZE)
+        before = self._before
         while steps > 0:
             # Touchdowns are found at the physics step, not at the end of the command period.
             done, touched, self._airborne = dyn.integrate_until_touchdown(
