@@ -56,13 +56,20 @@ def run_scenario(
     progress: Callable[[float], None] | None = None,
     settings: ControllerSettings | None = None,
     model_airframe: Airframe | None = None,
+    on_controller: Callable[[FlightController], None] | None = None,
 ) -> RunResult:
-    """Fly one scenario in-process. model_airframe: what the controller believes (default: the true vehicle)."""
+    """Fly one scenario in-process. model_airframe: what the controller believes (default: the true vehicle).
+
+    on_controller: called once with the FlightController right after it is created, before the first tick
+    (lets benchmarks and tests inspect it after the run, e.g. the MPC solve times of `fc.reduced`).
+    """
     scenario = SCENARIOS[name] if isinstance(name, str) else name
     airframe = load_airframe(vehicle) if isinstance(vehicle, str) else vehicle
     settings = replace(settings or ControllerSettings(), reduced_attitude=controller)
     sim = Simulator(airframe, seed=seed, wind=scenario.wind, noise=scenario.noise)
     fc = FlightController(model_airframe or airframe, settings)
+    if on_controller is not None:
+        on_controller(fc)
     reference = np.zeros(3)
     if scenario.start_position is None:
         sim.place_on_ground()
@@ -87,6 +94,7 @@ def run_scenario(
     started = time.perf_counter()
     row = np.zeros(len(COLUMNS))
     flown = False
+    disarmed_at: float | None = None  # when the landed vehicle disarmed (the settle period runs from there)
     for k in range(ticks + 1):
         t = k * dt
         while pending and pending[0].time_s <= t + 1e-9:
@@ -103,6 +111,12 @@ def run_scenario(
             progress(k / ticks)
         flown = flown or fc.commander.flying
         verdict = _verdict(sim, fc, scenario, flown)
+        if verdict is RunOutcome.LANDED:
+            # Keep simulating (rotors stopped) for the settle period: the log then shows the vehicle coming to
+            # rest, and a drop after an early disarm still shows up as a touchdown (or a crash).
+            disarmed_at = t if disarmed_at is None else disarmed_at
+            if t - disarmed_at < scenario.settle_s - 1e-9 and k < ticks:
+                verdict = None
         if verdict is not None:
             outcome = verdict
             break

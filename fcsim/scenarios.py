@@ -55,6 +55,7 @@ class Scenario:
     wind: Wind = field(default_factory=Wind)
     scored: bool = False  # scored as in physics.md section 7
     end_when_disarmed: bool = False
+    settle_s: float = 1.0  # with end_when_disarmed: keep simulating this long after the disarm (rotors stopped)
 
 
 def paper_case(case: int) -> Scenario:

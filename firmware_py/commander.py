@@ -33,7 +33,9 @@ class CommanderSettings:
     land_slow_speed_m_s: float = 0.3  # last part of the descent
     land_slow_height_m: float = 0.6  # below this height above ground, descend slowly
     landed_height_m: float = 0.15  # feet-to-ground margin for the landed check (m above resting height)
-    landed_time_s: float = 0.25  # the landed check must hold this long
+    # The landed check must hold this long. Short: after a failure the spinning vehicle cannot stand on its feet
+    # with the rotors running (ground contact upsets the reduced attitude and it hops off within ~0.1 s).
+    landed_time_s: float = 0.05
     arrival_radius_m: float = 0.1
 
 
@@ -128,7 +130,8 @@ class Commander:
             self.target[2] = position[2]
             self.velocity_ff[2] = -speed
             low = height < s.landed_height_m
-            stopped = velocity[2] > -0.5 * s.land_slow_speed_m_s
+            # Descent arrested and not climbing either (a vehicle bouncing off the ground has not landed).
+            stopped = abs(velocity[2]) < 0.5 * s.land_slow_speed_m_s
             if low and stopped:
                 if self._landed_since is None:
                     self._landed_since = time_s

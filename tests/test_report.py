@@ -1,4 +1,5 @@
-"""Run outputs (fcsim.report): figures, CSV logs that read back, the scores JSON; and the progress bar."""
+"""Run outputs (fcsim.report): figures, CSV logs that read back, the scores JSON; the progress bar; and the
+`fcsim scenario` / `fcsim paper` commands end to end on real flights."""
 
 from __future__ import annotations
 
@@ -194,54 +195,46 @@ def test_format_duration() -> None:
     assert format_duration(3725) == "1:02:05"
 
 
-# --- the scenario and paper commands, on a stand-in runner -----------------------------------------------
+# --- the scenario and paper commands, on real in-process flights --------------------------------------------
 
 
-@pytest.fixture
-def fake_runner(monkeypatch: pytest.MonkeyPatch) -> list[tuple[str, str, str, int]]:
-    """Replace fcsim.runner with a stand-in that returns synthetic flights (LQI lags 0.5 s, MPC 0.8 s)."""
-    import sys
-    import types
-
-    calls: list[tuple[str, str, str, int]] = []
-    logs = {"lqi": synthetic_log(0.5), "mpc": synthetic_log(0.8)}
-
-    def run_scenario(name, *, controller="lqi", vehicle="mueller2014", seed=0, progress=None):  # noqa: ANN001
-        calls.append((name, controller, vehicle, seed))
-        if progress is not None:
-            progress(0.5)
-            progress(1.0)
-        return FakeRun(name, vehicle, controller, logs[controller], seed=seed)
-
-    module = types.ModuleType("fcsim.runner")
-    module.run_scenario = run_scenario  # type: ignore[attr-defined]
-    monkeypatch.setitem(sys.modules, "fcsim.runner", module)
-    return calls
-
-
-def test_scenario_command_json(tmp_path: Path, fake_runner: list, capsys: pytest.CaptureFixture) -> None:
+def test_scenario_command_json(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     from fcsim.cli import main
 
-    assert main(["scenario", "paper-case1", "--json", "--seed", "3", "--out", str(tmp_path)]) == 0
+    argv = ["scenario", "hover-loss-4", "--controller", "lqi", "--seed", "3", "--out", str(tmp_path), "--json"]
+    assert main(argv) == 0
     doc = json.loads(capsys.readouterr().out)
-    assert fake_runner == [("paper-case1", "lqi", "mueller2014", 3)]
-    assert doc["scenario"] == "paper-case1" and doc["seed"] == 3
-    assert doc["runs"][0]["controller"] == "lqi" and doc["runs"][0]["outcome"] == "COMPLETED"
-    assert doc["mse3"] == doc["runs"][0]["scores"]["mse3"] > 0  # single controller: scores at top level too
-    assert (tmp_path / "paper-case1_lqi.csv").exists()
-    assert (tmp_path / "paper-case1_position_error.png").exists()
+    assert doc["scenario"] == "hover-loss-4" and doc["vehicle"] == "mueller2014" and doc["seed"] == 3
+    (run,) = doc["runs"]
+    assert run["controller"] == "lqi" and run["outcome"] == "COMPLETED" and run["rotor_limits_ok"] is True
+    assert run["outcome_text"] == "the scenario ran to its end" and run["wall_time_s"] > 0
+    scores = run["scores"]
+    assert doc["mse3"] == scores["mse3"] > 0  # single controller: scores at top level too
+    assert scores["samples"] == 2001 and scores["complete"] is True  # 0..20 s at 100 Hz
+    assert scores["max_position_error_m"] < 0.5  # holds its hover point through the loss of rotor 4
+    for path in map(Path, doc["outputs"]):
+        assert path.exists() and path.stat().st_size > 0, path
+    assert_png(tmp_path / "hover-loss-4_position_error.png")
+
+    back = FlightLog.read_csv(tmp_path / "hover-loss-4_lqi.csv")  # the real log, read back
+    assert len(back) == 10001  # 0..20 s at 500 Hz
+    assert back.metadata["seed"] == 3 and back.metadata["controller"] == "lqi"
+    assert "failure injected: rotor(s) 4" in [e.text for e in back.events]
+    assert np.all(back["lam4"][back["t"] > 1.0 + 1e-9] == 0.0)
+    saved = json.loads((tmp_path / "hover-loss-4_scores.json").read_text())
+    assert saved["runs"][0]["scores"]["mse3"] == scores["mse3"]
 
 
-def test_scenario_command_table_and_errors(tmp_path: Path, fake_runner: list,
-                                           capsys: pytest.CaptureFixture) -> None:
+def test_scenario_command_table_and_errors(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     from fcsim.cli import main
 
-    argv = ["scenario", "paper-case1", "--controller", "both", "--no-plots", "--out", str(tmp_path)]
+    argv = ["scenario", "hover-loss-4", "--controller", "both", "--no-plots", "--out", str(tmp_path)]
     assert main(argv) == 0
     out = capsys.readouterr().out
-    assert [c[1] for c in fake_runner] == ["lqi", "mpc"]
-    assert "LQI" in out and "MPC" in out and "MSE3" in out
+    assert "LQI" in out and "MPC" in out and "MSE3" in out and out.count("COMPLETED") == 2
     assert not list(tmp_path.glob("*.png"))
+    for controller in ("lqi", "mpc"):
+        assert FlightLog.read_csv(tmp_path / f"hover-loss-4_{controller}.csv").metadata["controller"] == controller
     assert main(["scenario", "no-such-case"]) == 2
     assert "paper-case1" in capsys.readouterr().err
     assert main(["scenario", "paper-case1", "--vehicle", "no-such-quad"]) == 2
@@ -250,29 +243,51 @@ def test_scenario_command_table_and_errors(tmp_path: Path, fake_runner: list,
     assert "paper-case2" in capsys.readouterr().out
 
 
-def test_paper_command_json(tmp_path: Path, fake_runner: list, capsys: pytest.CaptureFixture) -> None:
+def test_paper_command_json(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """The whole `fcsim paper`: 2 cases x 2 controllers x 2 vehicles flown for real."""
     from fcsim.cli import main
 
     assert main(["paper", "--json", "--out", str(tmp_path)]) == 0
     doc = json.loads(capsys.readouterr().out)
-    assert len(fake_runner) == 8
     assert set(doc["scores"]) == {"mueller2014", "paper_table2"}
-    entry = doc["scores"]["mueller2014"]["paper-case1"]["lqi"]
-    assert entry["mse3"] > 0 and "rmse3" in entry and entry["outcome"] == "COMPLETED"
+    for vehicle, cases in doc["scores"].items():
+        assert set(cases) == {"paper-case1", "paper-case2"}
+        for case, controllers in cases.items():
+            assert set(controllers) == {"lqi", "mpc"}
+            for entry in controllers.values():
+                assert entry["outcome"] == "COMPLETED", (vehicle, case, entry["outcome"])
+                assert entry["rotor_limits_ok"] is True, (vehicle, case)
+                assert entry["samples"] == 2501 and entry["complete"] is True
+                assert entry["rmse3"] == pytest.approx(entry["mse3"] ** 0.5)
+                assert 0 < entry["mse3"] <= 0.35, (vehicle, case, entry["mse3"])
+    ours = {case: {c: e["mse3"] for c, e in doc["scores"]["mueller2014"][case].items()}
+            for case in ("paper-case1", "paper-case2")}
+    best, other = sorted(ours["paper-case1"].values())
+    assert best <= 0.1385 and other <= 0.18, ours
+    assert max(ours["paper-case2"].values()) <= 0.20, ours
+
     assert doc["paper"]["mse"]["paper-case1"]["lqi"] == 0.1385
-    eq = doc["equilibria"]["mueller2014"]["paper-case1"]
-    if "error" not in eq:  # the hover solver recomputes the paper's equilibrium
-        assert eq["thrust_n"] == pytest.approx([2.0403, 1.0202, 2.0403, 0.0], abs=1e-3)
-    assert (tmp_path / "paper_table.json").exists()
-    assert (tmp_path / "paper-case2_paper_table2_position_error.png").exists()
+    eq1 = doc["equilibria"]["mueller2014"]["paper-case1"]
+    assert eq1["thrust_n"] == pytest.approx([2.0403, 1.0202, 2.0403, 0.0], abs=1e-3)
+    assert eq1["omega_rad_s"] == pytest.approx([0.0, 5.3664, 18.8079], abs=1e-3)
+    eq2 = doc["equilibria"]["mueller2014"]["paper-case2"]
+    assert eq2["thrust_n"] == pytest.approx([2.4525, 0.0, 2.4525, 0.0], abs=1e-3)
+    assert eq2["omega_rad_s"][2] == pytest.approx(30.1435, abs=1e-3)
+    assert "error" not in doc["equilibria"]["paper_table2"]["paper-case1"]
+
+    saved = json.loads((tmp_path / "paper_table.json").read_text())
+    assert saved == {key: value for key, value in doc.items() if key != "outputs"}
+    for path in map(Path, doc["outputs"]):
+        assert path.exists(), path
+    assert_png(tmp_path / "paper-case2_paper_table2_position_error.png")
 
 
-def test_paper_command_tables(tmp_path: Path, fake_runner: list, capsys: pytest.CaptureFixture) -> None:
+def test_paper_command_tables(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     from fcsim.cli import main
 
     assert main(["paper", "--vehicles", "mueller2014", "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out
-    assert len(fake_runner) == 4
     assert "0.1385" in out and "0.5266" in out and "0.2978" in out and "0.3462" in out
-    assert "2.04" in out and "30.1435" in out
+    assert "2.04" in out and "30.1435" in out and "2.0403" in out
+    assert out.count("COMPLETED") == 4 and "paper_table2" not in out
     assert main(["paper", "--vehicles", "mueller2014,bogus"]) == 2
