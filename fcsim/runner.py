@@ -179,18 +179,22 @@ def _fill_row(
     row[35] = int(fc.configuration)
 
 
+_FLIPPED_COS = math.cos(math.radians(100))
+
+
 def _verdict(sim: Simulator, fc: FlightController, scenario: Scenario, flown: bool) -> RunOutcome | None:
+    """How the run ends at this tick, if it does."""
     s = sim.state
-    if not np.all(np.isfinite(s)):
+    total = float(s.sum())
+    if not math.isfinite(total):
         return RunOutcome.DIVERGED
-    if np.max(np.abs(s[0:3])) > FLIGHT_AREA_M:
+    if max(abs(s[0]), abs(s[1]), abs(s[2])) > FLIGHT_AREA_M:
         return RunOutcome.LOST_CONTROL
     if sim.touchdowns and sim.touchdowns[-1].vertical_speed_m_s > CRASH_SPEED_M_S:
         return RunOutcome.CRASHED
     if flown and scenario.end_when_disarmed and fc.commander.mode is FlightMode.DISARMED:
         return RunOutcome.LANDED
-    w = s[6]
-    tilt_cos = 1 - 2 * (s[7] ** 2 + s[8] ** 2)
-    if fc.commander.flying and tilt_cos < math.cos(math.radians(100)) and w == w:
+    tilt_cos = 1 - 2 * (s[7] ** 2 + s[8] ** 2)  # body z . world z
+    if fc.commander.flying and tilt_cos < _FLIPPED_COS:
         return RunOutcome.LOST_CONTROL
     return None

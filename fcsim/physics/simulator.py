@@ -49,6 +49,7 @@ class Simulator:
         self.airframe = airframe
         self.wind = wind or Wind()
         self.noise = noise
+        self._noisy = noise.enabled
         self._sigma = np.array(
             [noise.position_m, noise.velocity_m_s, noise.attitude_rad, noise.gyro_rad_s, noise.accel_m_s2]
         )
@@ -147,7 +148,7 @@ class Simulator:
 
     def sensor_frame(self, seq: int) -> SensorFrame:
         """Noisy measurements of the current state (the flight controller's only view of it)."""
-        draws = self._sensor_rng.standard_normal(15) if self.noise.enabled else _NO_DRAWS
+        draws = self._sensor_rng.standard_normal(15) if self._noisy else _NO_DRAWS
         pos, vel, quat, rate, accel, speeds = dyn.sensor_readings(
             self.state, self.effectiveness, self.params, self._wind, draws, self._sigma
         )

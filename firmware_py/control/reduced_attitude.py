@@ -350,7 +350,7 @@ class ReducedAttitudeController:
         """Natural frequency (rad/s) the position loop may use at |r| = spin_rate: the inner loop's slowest
         attitude mode divided by the time-scale separation, at most `ceiling`."""
         bandwidth = self.flight.nearest(spin_rate).bandwidth_rad_s
-        return float(np.clip(bandwidth / self.tuning.time_scale_separation, 0.5, ceiling))
+        return min(max(bandwidth / self.tuning.time_scale_separation, 0.5), ceiling)
 
     def step(self, R: np.ndarray, rate: np.ndarray, force_world: np.ndarray, phase: Phase) -> np.ndarray:
         family = self.spin_up if phase is Phase.SPIN_UP else self.flight
