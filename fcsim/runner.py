@@ -17,8 +17,9 @@ from fcsim.flightlog import COLUMNS, FlightLog
 from fcsim.physics.simulator import Simulator, Touchdown
 from fcsim.scenarios import SCENARIOS, Arm, Failure, Goto, Land, Scenario, Takeoff
 from firmware_py.airframe import Airframe, load_airframe
-from firmware_py.commander import CommandRefused, FlightMode
+from firmware_py.commander import CommandRefused
 from firmware_py.flight_controller import ControllerSettings, FlightController
+from firmware_py.frames import ActuatorFrame
 
 
 class RunOutcome(Enum):
@@ -47,6 +48,103 @@ CRASH_SPEED_M_S = 2.0
 FLIGHT_AREA_M = 50.0
 
 
+class ScenarioWorld:
+    """The simulator's side of a scripted flight: the physics-side actions on the timeline (propeller
+    failures), the position reference for scoring, the flight log, and how the run ends.
+
+    The in-process runner and the SITL physics process both drive a flight through this class, and the flight
+    controller's side through `ControllerScript`, in the same order per tick, so both give the same trajectory.
+    """
+
+    def __init__(self, scenario: Scenario, airframe: Airframe, seed: int, controller: str) -> None:
+        self.scenario = scenario
+        self.airframe = airframe
+        self.sim = Simulator(airframe, seed=seed, wind=scenario.wind, noise=scenario.noise)
+        self.reference = np.zeros(3)
+        if scenario.start_position is None:
+            self.sim.place_on_ground()
+            self.reference[:] = self.sim.state[0:3]
+        else:
+            self.sim.place_in_hover(scenario.start_position)
+            self.reference[:] = scenario.start_position
+        self.log = FlightLog(metadata={"scenario": scenario.name, "vehicle": airframe.name,
+                                       "controller": controller, "seed": seed, "description": scenario.description})
+        self._pending = sorted(scenario.actions, key=lambda a: a.time_s)
+        self._row = np.zeros(len(COLUMNS))
+        self._flown = False
+        self._disarmed_at: float | None = None
+        self.outcome = RunOutcome.COMPLETED
+
+    def before_tick(self, t: float) -> None:
+        """Apply the timeline's physics-side actions due at sim time t (s), before the sensor frame."""
+        while self._pending and self._pending[0].time_s <= t + 1e-9:
+            action = self._pending.pop(0)
+            if isinstance(action, Failure):
+                for r in action.rotors:
+                    self.sim.set_effectiveness(r, 0.0)
+                self.log.add_event(t, f"failure injected: rotor(s) {', '.join(map(str, action.rotors))}")
+            elif isinstance(action, Goto):
+                self.reference = np.array(action.position, dtype=float)
+            elif isinstance(action, Takeoff):
+                self.reference = np.array([self.reference[0], self.reference[1],
+                                           self.airframe.leg_height_m + action.altitude_m])
+
+    def after_tick(self, t: float, act: ActuatorFrame, last: bool) -> bool:
+        """Log the tick, decide whether the run ends; if not, advance the physics by one controller period.
+        Returns True when the run is over."""
+        _fill_row(self._row, t, self.sim, self.reference, act)
+        self.log.append(self._row)
+        self._flown = self._flown or act.flying
+        verdict = _verdict(self.sim, act, self.scenario, self._flown)
+        if verdict is RunOutcome.LANDED:
+            # Keep simulating (rotors stopped) for the settle period: the log then shows the vehicle coming to
+            # rest, and a drop after an early disarm still shows up as a touchdown (or a crash).
+            self._disarmed_at = t if self._disarmed_at is None else self._disarmed_at
+            if t - self._disarmed_at < self.scenario.settle_s - 1e-9 and not last:
+                verdict = None
+        if verdict is not None:
+            self.outcome = verdict
+            return True
+        if last:
+            return True
+        self.sim.advance(act.thrust_cmd_n, CONTROL_PERIOD_S)
+        return False
+
+
+class ControllerScript:
+    """The flight controller's side of a scripted flight: the commands on the timeline (annunciated failures,
+    go to, take off, land, arm), applied at the first tick at or after their time."""
+
+    def __init__(self, scenario: Scenario, fc: FlightController) -> None:
+        self.fc = fc
+        self._pending = sorted(scenario.actions, key=lambda a: a.time_s)
+        if scenario.start_position is not None:
+            fc.start_in_flight(np.array(scenario.start_position))
+        self.events: list[tuple[float, str]] = []
+
+    def before_step(self, t: float) -> None:
+        fc = self.fc
+        while self._pending and self._pending[0].time_s <= t + 1e-9:
+            action = self._pending.pop(0)
+            try:
+                if isinstance(action, Failure):
+                    if action.annunciated:
+                        fc.report_failure(set(action.rotors))
+                elif isinstance(action, Goto):
+                    fc.goto(np.array(action.position))
+                elif isinstance(action, Takeoff):
+                    fc.takeoff(action.altitude_m)
+                elif isinstance(action, Land):
+                    fc.land()
+                elif isinstance(action, Arm):
+                    fc.arm()
+            except CommandRefused as exc:
+                fc.events.append((t, f"command refused: {exc}"))
+
+
+CONTROL_PERIOD_S = 1.0 / ControllerSettings().rate_hz
+
+
 def run_scenario(
     name: str | Scenario,
     *,
@@ -66,104 +164,34 @@ def run_scenario(
     scenario = SCENARIOS[name] if isinstance(name, str) else name
     airframe = load_airframe(vehicle) if isinstance(vehicle, str) else vehicle
     settings = replace(settings or ControllerSettings(), reduced_attitude=controller)
-    sim = Simulator(airframe, seed=seed, wind=scenario.wind, noise=scenario.noise)
+    if abs(1.0 / settings.rate_hz - CONTROL_PERIOD_S) > 1e-12:
+        raise ValueError(f"the runner steps the physics at {1 / CONTROL_PERIOD_S:g} Hz")
+    world = ScenarioWorld(scenario, airframe, seed, controller)
     fc = FlightController(model_airframe or airframe, settings)
     if on_controller is not None:
         on_controller(fc)
-    reference = np.zeros(3)
-    if scenario.start_position is None:
-        sim.place_on_ground()
-        reference[:] = sim.state[0:3]
-    else:
-        sim.place_in_hover(scenario.start_position)
-        fc.start_in_flight(np.array(scenario.start_position))
-        reference[:] = scenario.start_position
-    log = FlightLog(
-        metadata={
-            "scenario": scenario.name,
-            "vehicle": airframe.name,
-            "controller": controller,
-            "seed": seed,
-            "description": scenario.description,
-        }
-    )
-    dt = fc.dt
-    ticks = int(round(scenario.duration_s / dt))
-    pending = sorted(scenario.actions, key=lambda a: a.time_s)
-    outcome = RunOutcome.COMPLETED
+    script = ControllerScript(scenario, fc)
+    ticks = int(round(scenario.duration_s / CONTROL_PERIOD_S))
     started = time.perf_counter()
-    row = np.zeros(len(COLUMNS))
-    flown = False
-    disarmed_at: float | None = None  # when the landed vehicle disarmed (the settle period runs from there)
     for k in range(ticks + 1):
-        t = k * dt
-        while pending and pending[0].time_s <= t + 1e-9:
-            action = pending.pop(0)
-            reference = _apply(action, fc, sim, reference, log, t)
-        sensor = sim.sensor_frame(k)
-        act = fc.step(sensor)
+        t = k * CONTROL_PERIOD_S
+        world.before_tick(t)
+        script.before_step(t)
+        act = fc.step(world.sim.sensor_frame(k))
         for when, text in fc.events:
-            log.add_event(when, text)
+            world.log.add_event(when, text)
         fc.events.clear()
-        _fill_row(row, t, sim, reference, act.thrust_cmd_n, fc)
-        log.append(row)
         if progress is not None and k % 500 == 0:
             progress(k / ticks)
-        flown = flown or fc.commander.flying
-        verdict = _verdict(sim, fc, scenario, flown)
-        if verdict is RunOutcome.LANDED:
-            # Keep simulating (rotors stopped) for the settle period: the log then shows the vehicle coming to
-            # rest, and a drop after an early disarm still shows up as a touchdown (or a crash).
-            disarmed_at = t if disarmed_at is None else disarmed_at
-            if t - disarmed_at < scenario.settle_s - 1e-9 and k < ticks:
-                verdict = None
-        if verdict is not None:
-            outcome = verdict
+        if world.after_tick(t, act, last=k == ticks):
             break
-        if k < ticks:
-            sim.advance(act.thrust_cmd_n, dt)
     if progress is not None:
         progress(1.0)
-    return RunResult(
-        scenario.name,
-        airframe.name,
-        controller,
-        seed,
-        log,
-        list(sim.touchdowns),
-        outcome,
-        time.perf_counter() - started,
-    )
+    return RunResult(scenario.name, airframe.name, controller, seed, world.log, list(world.sim.touchdowns),
+                     world.outcome, time.perf_counter() - started)
 
 
-def _apply(
-    action, fc: FlightController, sim: Simulator, reference: np.ndarray, log: FlightLog, t: float
-) -> np.ndarray:
-    try:
-        if isinstance(action, Failure):
-            for r in action.rotors:
-                sim.set_effectiveness(r, 0.0)
-            log.add_event(t, f"failure injected: rotor(s) {', '.join(map(str, action.rotors))}")
-            if action.annunciated:
-                fc.report_failure(set(action.rotors))
-        elif isinstance(action, Goto):
-            fc.goto(np.array(action.position))
-            reference = np.array(action.position, dtype=float)
-        elif isinstance(action, Takeoff):
-            fc.takeoff(action.altitude_m)
-            reference = np.array([reference[0], reference[1], fc.commander.target[2]])
-        elif isinstance(action, Land):
-            fc.land()
-        elif isinstance(action, Arm):
-            fc.arm()
-    except CommandRefused as exc:
-        log.add_event(t, f"command refused: {exc}")
-    return reference
-
-
-def _fill_row(
-    row: np.ndarray, t: float, sim: Simulator, ref: np.ndarray, cmd: np.ndarray, fc: FlightController
-) -> None:
+def _fill_row(row: np.ndarray, t: float, sim: Simulator, ref: np.ndarray, act: ActuatorFrame) -> None:
     s = sim.state
     row[0] = t
     row[1:4] = s[0:3]
@@ -172,17 +200,17 @@ def _fill_row(
     row[10:14] = s[6:10]
     row[14:17] = s[10:13]
     row[17:21] = sim.rotor_thrust_n()
-    row[21:25] = cmd
+    row[21:25] = act.thrust_cmd_n
     row[25:29] = sim.effectiveness
-    row[29:32] = fc.n_body
-    row[32:35] = fc.n_bar
-    row[35] = int(fc.configuration)
+    row[29:32] = act.n_body
+    row[32:35] = act.n_bar
+    row[35] = act.configuration
 
 
 _FLIPPED_COS = math.cos(math.radians(100))
 
 
-def _verdict(sim: Simulator, fc: FlightController, scenario: Scenario, flown: bool) -> RunOutcome | None:
+def _verdict(sim: Simulator, act: ActuatorFrame, scenario: Scenario, flown: bool) -> RunOutcome | None:
     """How the run ends at this tick, if it does."""
     s = sim.state
     total = float(s.sum())
@@ -192,9 +220,9 @@ def _verdict(sim: Simulator, fc: FlightController, scenario: Scenario, flown: bo
         return RunOutcome.LOST_CONTROL
     if sim.touchdowns and sim.touchdowns[-1].vertical_speed_m_s > CRASH_SPEED_M_S:
         return RunOutcome.CRASHED
-    if flown and scenario.end_when_disarmed and fc.commander.mode is FlightMode.DISARMED:
+    if flown and scenario.end_when_disarmed and not act.armed:
         return RunOutcome.LANDED
     tilt_cos = 1 - 2 * (s[7] ** 2 + s[8] ** 2)  # body z . world z
-    if fc.commander.flying and tilt_cos < _FLIPPED_COS:
+    if act.flying and tilt_cos < _FLIPPED_COS:
         return RunOutcome.LOST_CONTROL
     return None

@@ -21,6 +21,19 @@ class FlightMode(Enum):
     GOTO = "flying to a position"
     LAND = "landing"
 
+    @property
+    def code(self) -> int:
+        """Stable small integer for wire frames and logs."""
+        return _MODE_CODES[self]
+
+    @classmethod
+    def from_code(cls, code: int) -> FlightMode:
+        return _MODES[code]
+
+
+_MODES = list(FlightMode)
+_MODE_CODES = {mode: i for i, mode in enumerate(_MODES)}
+
 
 class CommandRefused(Exception):
     """A command that the current state does not allow; the message says why."""

@@ -191,4 +191,5 @@ class FlightController:
 
     def _output(self, seq: int, thrust: np.ndarray, armed: bool) -> ActuatorFrame:
         self.last_command = thrust
-        return ActuatorFrame(seq=seq, thrust_cmd_n=thrust, armed=armed)
+        return ActuatorFrame(seq, thrust, armed, self.commander.flying, self.commander.mode.code,
+                             int(self.supervisor.configuration), self.n_body, self.n_bar)

@@ -28,8 +28,13 @@ class SensorFrame:
 
 @dataclass
 class ActuatorFrame:
-    """The flight controller's rotor commands for one tick."""
+    """The flight controller's rotor commands for one tick, with the status a simulator logs beside them."""
 
     seq: int  # answers the SensorFrame with this seq
     thrust_cmd_n: np.ndarray = field(default_factory=lambda: np.zeros(4))  # (4,) N per rotor; 0 = stopped
     armed: bool = False
+    flying: bool = False  # in a flight mode (taking off, holding, flying to, landing)
+    mode: int = 0  # firmware_py.commander.FlightMode code
+    configuration: int = 0  # firmware_py.supervisor.Configuration value
+    n_body: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 1.0]))  # desired thrust dir, body
+    n_bar: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 1.0]))  # equilibrium axis, body
