@@ -99,3 +99,23 @@ class FlightLog:
             log.metadata = meta.get("metadata", {})
             log.events = [FlightEvent(e["t"], e["text"]) for e in meta.get("events", [])]
         return log
+
+    def save(self, path: Path) -> None:
+        """Exact binary copy (numpy .npz with the metadata and events as JSON), for handing a log between
+        processes without rounding."""
+        side = {"metadata": self.metadata, "events": [{"t": e.time_s, "text": e.text} for e in self.events]}
+        with Path(path).open("wb") as fh:
+            np.savez(fh, data=self.data, side=np.array(json.dumps(side, default=str)))
+
+    @classmethod
+    def load(cls, path: Path) -> FlightLog:
+        with np.load(Path(path), allow_pickle=False) as npz:
+            data = npz["data"]
+            side = json.loads(str(npz["side"]))
+        if data.ndim != 2 or data.shape[1] != len(COLUMNS):
+            raise ValueError(f"{path}: not an fcsim flight log")
+        log = cls(metadata=side.get("metadata", {}))
+        log.events = [FlightEvent(e["t"], e["text"]) for e in side.get("events", [])]
+        log._data = data.copy()
+        log._rows = data.shape[0]
+        return log

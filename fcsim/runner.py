@@ -15,11 +15,11 @@ import numpy as np
 
 from fcsim.flightlog import COLUMNS, FlightLog
 from fcsim.physics.simulator import Simulator, Touchdown
-from fcsim.scenarios import SCENARIOS, Arm, Failure, Goto, Land, Scenario, Takeoff
+from fcsim.scenarios import SCENARIOS, Failure, Goto, Scenario, Takeoff, controller_commands
 from firmware_py.airframe import Airframe, load_airframe
-from firmware_py.commander import CommandRefused
 from firmware_py.flight_controller import ControllerSettings, FlightController
 from firmware_py.frames import ActuatorFrame
+from firmware_py.script import CommandScript
 
 
 class RunOutcome(Enum):
@@ -53,7 +53,8 @@ class ScenarioWorld:
     failures), the position reference for scoring, the flight log, and how the run ends.
 
     The in-process runner and the SITL physics process both drive a flight through this class, and the flight
-    controller's side through `ControllerScript`, in the same order per tick, so both give the same trajectory.
+    controller's side through a firmware_py.script.CommandScript (fcsim.scenarios.controller_commands), in the
+    same order per tick, so both give the same trajectory.
     """
 
     def __init__(self, scenario: Scenario, airframe: Airframe, seed: int, controller: str) -> None:
@@ -111,37 +112,6 @@ class ScenarioWorld:
         return False
 
 
-class ControllerScript:
-    """The flight controller's side of a scripted flight: the commands on the timeline (annunciated failures,
-    go to, take off, land, arm), applied at the first tick at or after their time."""
-
-    def __init__(self, scenario: Scenario, fc: FlightController) -> None:
-        self.fc = fc
-        self._pending = sorted(scenario.actions, key=lambda a: a.time_s)
-        if scenario.start_position is not None:
-            fc.start_in_flight(np.array(scenario.start_position))
-        self.events: list[tuple[float, str]] = []
-
-    def before_step(self, t: float) -> None:
-        fc = self.fc
-        while self._pending and self._pending[0].time_s <= t + 1e-9:
-            action = self._pending.pop(0)
-            try:
-                if isinstance(action, Failure):
-                    if action.annunciated:
-                        fc.report_failure(set(action.rotors))
-                elif isinstance(action, Goto):
-                    fc.goto(np.array(action.position))
-                elif isinstance(action, Takeoff):
-                    fc.takeoff(action.altitude_m)
-                elif isinstance(action, Land):
-                    fc.land()
-                elif isinstance(action, Arm):
-                    fc.arm()
-            except CommandRefused as exc:
-                fc.events.append((t, f"command refused: {exc}"))
-
-
 CONTROL_PERIOD_S = 1.0 / ControllerSettings().rate_hz
 
 
@@ -170,13 +140,13 @@ def run_scenario(
     fc = FlightController(model_airframe or airframe, settings)
     if on_controller is not None:
         on_controller(fc)
-    script = ControllerScript(scenario, fc)
+    script = CommandScript(controller_commands(scenario))
     ticks = int(round(scenario.duration_s / CONTROL_PERIOD_S))
     started = time.perf_counter()
     for k in range(ticks + 1):
         t = k * CONTROL_PERIOD_S
         world.before_tick(t)
-        script.before_step(t)
+        script.apply_due(fc, t)
         act = fc.step(world.sim.sensor_frame(k))
         for when, text in fc.events:
             world.log.add_event(when, text)

@@ -6,9 +6,11 @@ The paper's scenario (physics.md section 7): hover at (0, 0, 2) m on four rotors
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 from fcsim.physics.environment import TYPICAL_NOISE, SensorNoise, Wind
+from firmware_py.script import TimedCommand
 
 
 @dataclass(frozen=True)
@@ -102,6 +104,31 @@ def takeoff_and_land() -> Scenario:
         start_position=None,
         end_when_disarmed=True,
     )
+
+
+def controller_commands(scenario: Scenario) -> list[TimedCommand]:
+    """The flight controller's side of a scenario as a timed command script (JSON-able, for another process)."""
+    commands = []
+    if scenario.start_position is not None:
+        commands.append(TimedCommand(-math.inf, "start_in_flight", tuple(scenario.start_position)))
+    for a in scenario.actions:
+        if isinstance(a, Failure) and a.annunciated:
+            commands.append(TimedCommand(a.time_s, "report_failure", tuple(float(r) for r in a.rotors)))
+        elif isinstance(a, Goto):
+            commands.append(TimedCommand(a.time_s, "goto", tuple(a.position)))
+        elif isinstance(a, Takeoff):
+            commands.append(TimedCommand(a.time_s, "takeoff", (a.altitude_m,)))
+        elif isinstance(a, Land):
+            commands.append(TimedCommand(a.time_s, "land"))
+        elif isinstance(a, Arm):
+            commands.append(TimedCommand(a.time_s, "arm"))
+    return commands
+
+
+def service_scenario() -> Scenario:
+    """The SITL service: on the ground at the origin, no script, until stopped."""
+    return Scenario(name="sitl", description="SITL service: on the ground, commanded from outside, until stopped",
+                    duration_s=math.inf, actions=(), start_position=None)
 
 
 def _all() -> dict[str, Scenario]:

@@ -1,0 +1,1 @@
+"""The SITL service: physics process, launcher, and scenarios flown through processes."""

@@ -1,0 +1,213 @@
+"""The physics process of a SITL instance: owns time in lockstep, free-runs on the wall clock in real time.
+
+    python -m fcsim.sitl.physics_process --instance 0 [--scenario NAME] [--mode lockstep|realtime] ...
+
+Lockstep: publish the sensor frame of tick k, wait for the actuator frame answering k, integrate one controller
+period, repeat. A reply that does not come within RESEND_S is re-requested by publishing the same sensor frame
+again (the flight controller answers a repeated frame with the same actuator frame), so sim time never jumps.
+Without an answer for PEER_TIMEOUT_S the flight controller is reported dead and the process exits with status 3.
+Real time: integrate on the wall clock with the latest command held, publishing sensors every period.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import signal
+import sys
+import time
+from pathlib import Path
+
+from fcsim.runner import CONTROL_PERIOD_S, ScenarioWorld
+from fcsim.scenarios import SCENARIOS, service_scenario
+from fcsim.sitl.pacing import Pacer, parse_speed
+from firmware_py import wire
+from firmware_py.airframe import AirframeError, load_airframe
+from firmware_py.frames import ActuatorFrame
+from firmware_py.transport import Inbox, PortInUse, instance_session, key, publisher
+
+RESEND_S = 0.02
+PEER_TIMEOUT_S = 1.0
+STARTUP_TIMEOUT_S = 30.0
+EXIT_PEER_LOST = 3
+
+
+def log(msg: str) -> None:
+    print(f"[physics] {msg}", file=sys.stderr, flush=True)
+
+
+class PhysicsProcess:
+    def __init__(self, args: argparse.Namespace) -> None:
+        self.args = args
+        self.instance = args.instance
+        airframe = load_airframe(args.vehicle)
+        self.scenario = SCENARIOS[args.scenario] if args.scenario else service_scenario()
+        self.world = ScenarioWorld(self.scenario, airframe, args.seed, args.controller)
+        self.session = instance_session(args.instance, "physics")
+        self.put_sensors = publisher(self.session, key(args.instance, "sensors"))
+        self.actuators = Inbox(self.session, key(args.instance, "actuators"))
+        self.faults = Inbox(self.session, key(args.instance, "faults"))
+        self.events = Inbox(self.session, key(args.instance, "events"))
+        self.rejected = 0
+        self.resends = 0
+        self.stop = False
+        self._started: float | None = None
+
+    # --- shared per tick ---------------------------------------------------------------------------------
+    def _apply_external_faults(self, t: float) -> None:
+        for payload in self.faults.drain():
+            try:
+                cmd = wire.decode_fault(payload)
+            except wire.WireError as exc:
+                self.rejected += 1
+                log(f"rejected fault frame: {exc}")
+                continue
+            self.world.sim.set_effectiveness(cmd.rotor, cmd.effectiveness)
+            self.world.log.add_event(t, f"fault: rotor {cmd.rotor} effectiveness {cmd.effectiveness:g}")
+
+    def _collect_events(self) -> None:
+        for payload in self.events.drain():
+            try:
+                when, text = wire.decode_event(payload)
+            except wire.WireError as exc:
+                self.rejected += 1
+                log(f"rejected event frame: {exc}")
+                continue
+            self.world.log.add_event(when, text)
+
+    # --- lockstep ----------------------------------------------------------------------------------------
+    def _await_actuators(self, k: int, sensors: bytes) -> ActuatorFrame | None:
+        waited = 0.0
+        # The first answer may take a while: the flight controller starts and connects.
+        limit = STARTUP_TIMEOUT_S if k == 0 else PEER_TIMEOUT_S
+        while not self.stop:
+            payload = self.actuators.get(timeout=RESEND_S)
+            if payload is None:
+                waited += RESEND_S
+                if waited >= limit:
+                    return None
+                self.resends += 1
+                self.put_sensors(sensors)  # re-request: the same frame again
+                continue
+            try:
+                act, _ = wire.decode_actuators(payload)
+            except wire.WireError as exc:
+                self.rejected += 1
+                log(f"rejected actuator frame: {exc}")
+                continue
+            if act.seq == k:
+                return act
+            # an older (duplicate) answer: ignore it
+        return None
+
+    def run_lockstep(self) -> int:
+        pacer = Pacer(self.args.speed)
+        self._started = None
+        duration = self.scenario.duration_s
+        ticks = math.inf if math.isinf(duration) else int(round(duration / CONTROL_PERIOD_S))
+        k = 0
+        while not self.stop:
+            t = k * CONTROL_PERIOD_S
+            self.world.before_tick(t)
+            self._apply_external_faults(t)
+            sensors = wire.encode_sensors(self.world.sim.sensor_frame(k))
+            self.put_sensors(sensors)
+            act = self._await_actuators(k, sensors)
+            if k == 0:
+                self._started = time.monotonic()  # the loop's speed is timed from the first answer
+                pacer = Pacer(self.args.speed)
+            if act is None:
+                if self.stop:
+                    break
+                log(f"flight controller lost: no actuator frame for {PEER_TIMEOUT_S:g} s at t = {t:.3f} s")
+                return EXIT_PEER_LOST
+            self._collect_events()
+            if self.world.after_tick(t, act, last=k >= ticks):
+                break
+            k += 1
+            pacer.wait_until(k * CONTROL_PERIOD_S)
+        return 0
+
+    # --- real time ---------------------------------------------------------------------------------------
+    def run_realtime(self) -> int:
+        latest = ActuatorFrame(seq=-1)
+        period = CONTROL_PERIOD_S
+        start = self._started = time.monotonic()
+        duration = self.scenario.duration_s
+        last_heard = start
+        k = 0
+        while not self.stop:
+            t = k * period
+            if t > duration:
+                break
+            self.world.before_tick(t)
+            self._apply_external_faults(t)
+            self.put_sensors(wire.encode_sensors(self.world.sim.sensor_frame(k)))
+            for payload in self.actuators.drain():
+                try:
+                    latest, _ = wire.decode_actuators(payload)
+                    last_heard = time.monotonic()
+                except wire.WireError as exc:
+                    self.rejected += 1
+                    log(f"rejected actuator frame: {exc}")
+            if latest.seq >= 0 and time.monotonic() - last_heard > PEER_TIMEOUT_S:
+                log(f"flight controller lost: no actuator frame for {PEER_TIMEOUT_S:g} s at t = {t:.3f} s")
+                return EXIT_PEER_LOST
+            self._collect_events()
+            if self.world.after_tick(t, latest, last=False):
+                break
+            k += 1
+            delay = start + k * period - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+        return 0
+
+    def finish(self) -> None:
+        w = self.world
+        loop_s = time.monotonic() - self._started if self._started else float("nan")
+        w.log.metadata.update(loop_wall_s=loop_s, outcome=w.outcome.name, rejected_frames=self.rejected, resends=self.resends,
+                              touchdowns=[t.__dict__ for t in w.sim.touchdowns], mode=self.args.mode)
+        if self.args.log_out:
+            w.log.save(Path(self.args.log_out))
+        log(f"done: {w.outcome.value}; sim time {w.sim.time_s:.3f} s in {loop_s:.2f} s wall "
+            f"({w.sim.time_s / loop_s:.1f}x real time); {self.resends} re-requests, {self.rejected} rejected frames")
+        self.session.close()
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m fcsim.sitl.physics_process", description=__doc__.splitlines()[0])
+    p.add_argument("--instance", type=int, default=0, help="instance number (offsets ports and keys)")
+    p.add_argument("--vehicle", default="mueller2014", help="airframe preset or .toml path")
+    p.add_argument("--controller", default="lqi", help="recorded in the log's metadata")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--scenario", help="fly this scenario's physics side (default: the service, from the ground)")
+    p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
+    p.add_argument("--speed", type=parse_speed, default=math.inf, help="lockstep pacing: 1, N or max")
+    p.add_argument("--log-out", help="write the flight log (.npz, exact) here at the end")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.instance < 0:
+        log("--instance must be >= 0")
+        return 2
+    try:
+        proc = PhysicsProcess(args)
+    except (AirframeError, KeyError, PortInUse) as exc:
+        log(f"error: {exc}")
+        return 2
+
+    def on_signal(signum: int, _frame) -> None:
+        proc.stop = True
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    log(f"instance {args.instance}: {args.mode}, vehicle {args.vehicle}, scenario {proc.scenario.name}")
+    code = proc.run_lockstep() if args.mode == "lockstep" else proc.run_realtime()
+    proc.finish()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,214 @@
+"""The flight-controller process of a SITL instance.
+
+    python -m firmware_py.process --instance 0 [--vehicle V] [--controller lqi|mpc] [--script FILE]
+                                  [--mode lockstep|realtime]
+
+Lockstep: each sensor frame is answered with one actuator frame; a repeated frame (the physics re-requesting)
+gets the same answer again without stepping, so a lost reply never advances time twice. The flight logic runs
+on the sensor frames' sim time. If no sensor frame arrives for PHYSICS_TIMEOUT_S of wall-clock time the loss of
+the physics process is reported (stderr and an event), and again when it comes back.
+Real time: a fixed-rate loop on the monotonic clock steps on the newest sensor frame and counts deadline
+overruns and loop-period jitter; the figures are printed as one JSON line ("fc stats: ...") at exit.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import time
+
+import numpy as np
+
+from firmware_py import wire
+from firmware_py.airframe import AirframeError, load_airframe
+from firmware_py.flight_controller import ControllerSettings, FlightController
+from firmware_py.frames import SensorFrame
+from firmware_py.script import CommandScript, ScriptError
+from firmware_py.transport import Inbox, PortInUse, instance_session, key, publisher
+
+PHYSICS_TIMEOUT_S = 0.1
+
+
+def log(msg: str) -> None:
+    print(f"[fc] {msg}", file=sys.stderr, flush=True)
+
+
+class FlightControllerProcess:
+    def __init__(self, args: argparse.Namespace) -> None:
+        self.args = args
+        airframe = load_airframe(args.vehicle)
+        self.fc = FlightController(airframe, ControllerSettings(reduced_attitude=args.controller))
+        self.script = CommandScript.load(args.script) if args.script else CommandScript([])
+        self.session = instance_session(args.instance, "fc")
+        self.sensors = Inbox(self.session, key(args.instance, "sensors"))
+        self.faults = Inbox(self.session, key(args.instance, "faults"))
+        self.put_actuators = publisher(self.session, key(args.instance, "actuators"))
+        self.put_event = publisher(self.session, key(args.instance, "events"))
+        self.stop = False
+        self.rejected = 0
+        self.duplicates = 0
+        self.physics_lost = False
+        self.stats: dict[str, float] = {}
+
+    def _event(self, time_s: float, text: str) -> None:
+        self.put_event(wire.encode_event(time_s, text))
+
+    def _publish_events(self) -> None:
+        for when, text in self.fc.events:
+            self._event(when, text)
+        self.fc.events.clear()
+
+    def _annunciations(self) -> None:
+        """Faults announced on the faults key (the paper's annunciated failures) reach the supervisor."""
+        for payload in self.faults.drain():
+            try:
+                cmd = wire.decode_fault(payload)
+            except wire.WireError as exc:
+                self.rejected += 1
+                log(f"rejected fault frame: {exc}")
+                continue
+            if cmd.annunciated and cmd.effectiveness == 0.0:
+                self.fc.report_failure({cmd.rotor})
+
+    def _decode(self, payload: bytes) -> SensorFrame | None:
+        try:
+            return wire.decode_sensors(payload)
+        except wire.WireError as exc:
+            self.rejected += 1
+            log(f"rejected sensor frame: {exc}")
+            return None
+
+    def _step(self, frame: SensorFrame) -> bytes:
+        self.script.apply_due(self.fc, frame.time_s)
+        self._annunciations()
+        act = self.fc.step(frame)
+        self._publish_events()
+        return wire.encode_actuators(act, frame.time_s)
+
+    def _check_physics(self, last_frame_wall: float, last_time_s: float) -> None:
+        silent = time.monotonic() - last_frame_wall
+        if not self.physics_lost and silent >= PHYSICS_TIMEOUT_S:
+            self.physics_lost = True
+            log(f"physics process lost: no sensor frame for {silent * 1e3:.0f} ms (sim time {last_time_s:.3f} s)")
+            self._event(last_time_s, "physics process lost: no sensor frames")
+
+    def _found_physics(self, time_s: float) -> None:
+        if self.physics_lost:
+            self.physics_lost = False
+            log("physics process back")
+            self._event(time_s, "physics process back")
+
+    # --- lockstep ----------------------------------------------------------------------------------------
+    def run_lockstep(self) -> int:
+        last_seq, answer = -1, b""
+        last_wall, last_t = time.monotonic(), 0.0
+        while not self.stop:
+            payload = self.sensors.get(timeout=PHYSICS_TIMEOUT_S / 4)
+            if payload is None:
+                if last_seq >= 0:
+                    self._check_physics(last_wall, last_t)
+                continue
+            frame = self._decode(payload)
+            if frame is None:
+                continue
+            last_wall, last_t = time.monotonic(), frame.time_s
+            self._found_physics(frame.time_s)
+            if frame.seq == last_seq:
+                self.duplicates += 1
+                self.put_actuators(answer)  # idempotent: the same answer again
+                continue
+            if frame.seq < last_seq:
+                if frame.seq == 0:  # the physics restarted: start over
+                    last_seq = -1
+                else:
+                    continue
+            answer = self._step(frame)
+            last_seq = frame.seq
+            self.put_actuators(answer)
+        return 0
+
+    # --- real time ---------------------------------------------------------------------------------------
+    def run_realtime(self) -> int:
+        period = self.fc.dt
+        start = time.monotonic()
+        next_tick = start
+        last_seq = -1
+        last_wall, last_t = start, 0.0
+        ticks = overruns = 0
+        periods: list[float] = []
+        prev = None
+        while not self.stop:
+            now = time.monotonic()
+            if prev is not None:
+                periods.append(now - prev)
+            prev = now
+            frame = None
+            for payload in self.sensors.drain():
+                decoded = self._decode(payload)
+                if decoded is not None and decoded.seq > last_seq:
+                    frame = decoded
+            if frame is not None:
+                last_seq = frame.seq
+                last_wall, last_t = now, frame.time_s
+                self._found_physics(frame.time_s)
+                self.put_actuators(self._step(frame))
+            elif last_seq >= 0:
+                self._check_physics(last_wall, last_t)
+            ticks += 1
+            next_tick += period
+            delay = next_tick - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            else:
+                overruns += 1
+                if delay < -period:  # far behind: skip the missed ticks rather than bursting
+                    next_tick = time.monotonic()
+        jitter = np.abs(np.array(periods) - period) if periods else np.zeros(1)
+        self.stats = {
+            "ticks": ticks,
+            "overruns": overruns,
+            "overrun_fraction": overruns / max(ticks, 1),
+            "period_jitter_p99_ms": float(np.percentile(jitter, 99) * 1e3),
+            "period_jitter_max_ms": float(jitter.max() * 1e3),
+        }
+        return 0
+
+    def finish(self) -> None:
+        stats = dict(self.stats, rejected_frames=self.rejected, duplicate_frames=self.duplicates)
+        print(f"fc stats: {json.dumps(stats)}", file=sys.stderr, flush=True)
+        self.session.close()
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m firmware_py.process", description=__doc__.splitlines()[0])
+    p.add_argument("--instance", type=int, default=0, help="instance number (offsets ports and keys)")
+    p.add_argument("--vehicle", default="mueller2014", help="airframe preset or .toml path")
+    p.add_argument("--controller", choices=("lqi", "mpc"), default="lqi", help="reduced-attitude controller")
+    p.add_argument("--script", help="timed command script (JSON, firmware_py.script)")
+    p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        proc = FlightControllerProcess(args)
+    except (AirframeError, ScriptError, PortInUse, OSError) as exc:
+        log(f"error: {exc}")
+        return 2
+
+    def on_signal(signum: int, _frame) -> None:
+        proc.stop = True
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    log(f"instance {args.instance}: {args.mode}, vehicle {args.vehicle}, controller {args.controller}")
+    code = proc.run_lockstep() if args.mode == "lockstep" else proc.run_realtime()
+    proc.finish()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,84 @@
+"""Timed command scripts: the flight controller's command API called at given sim times.
+
+A script is data (JSON-able), so a scenario written on the simulator's side can drive a flight controller in
+another process: each command runs at the first tick whose sim time is at or after its time, before that
+tick's step. Verbs: start_in_flight [x, y, z], report_failure [rotors...], goto [x, y, z], takeoff [altitude],
+land, arm, disarm.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from firmware_py.commander import CommandRefused
+from firmware_py.flight_controller import FlightController
+
+VERBS = ("start_in_flight", "report_failure", "goto", "takeoff", "land", "arm", "disarm")
+
+
+class ScriptError(ValueError):
+    pass
+
+
+@dataclass(frozen=True)
+class TimedCommand:
+    time_s: float
+    verb: str
+    args: tuple[float, ...] = ()
+
+    def __post_init__(self) -> None:
+        if self.verb not in VERBS:
+            raise ScriptError(f"unknown command {self.verb!r}; known: {', '.join(VERBS)}")
+
+
+class CommandScript:
+    """Applies due commands to a FlightController; refusals become events, never exceptions."""
+
+    def __init__(self, commands: list[TimedCommand]) -> None:
+        self._pending = sorted(commands, key=lambda c: c.time_s)
+
+    def apply_due(self, fc: FlightController, t: float) -> None:
+        while self._pending and self._pending[0].time_s <= t + 1e-9:
+            cmd = self._pending.pop(0)
+            try:
+                _execute(fc, cmd)
+            except CommandRefused as exc:
+                fc.events.append((t, f"command refused: {exc}"))
+
+    def to_json(self) -> str:
+        return json.dumps([{"t": c.time_s, "verb": c.verb, "args": list(c.args)} for c in self._pending])
+
+    @classmethod
+    def from_json(cls, text: str) -> CommandScript:
+        try:
+            items = json.loads(text)
+            return cls([TimedCommand(float(i["t"]), str(i["verb"]), tuple(float(a) for a in i.get("args", ())))
+                        for i in items])
+        except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
+            raise ScriptError(f"not a command script: {exc}") from exc
+
+    @classmethod
+    def load(cls, path: Path) -> CommandScript:
+        return cls.from_json(Path(path).read_text())
+
+
+def _execute(fc: FlightController, cmd: TimedCommand) -> None:
+    a = cmd.args
+    if cmd.verb == "start_in_flight":
+        fc.start_in_flight(np.array(a[:3]))
+    elif cmd.verb == "report_failure":
+        fc.report_failure({int(r) for r in a})
+    elif cmd.verb == "goto":
+        fc.goto(np.array(a[:3]))
+    elif cmd.verb == "takeoff":
+        fc.takeoff(a[0])
+    elif cmd.verb == "land":
+        fc.land()
+    elif cmd.verb == "arm":
+        fc.arm()
+    elif cmd.verb == "disarm":
+        fc.disarm(force=bool(a and a[0]))

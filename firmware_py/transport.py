@@ -1,0 +1,96 @@
+"""Zenoh sessions and key expressions of an fcsim instance (the distribution layer; nothing home-made).
+
+Keys: fcsim/<instance>/{sensors, actuators, faults, events, truth}. Default configuration: peer mode,
+multicast and gossip scouting off, listening on loopback only (environment.md). Instance N uses
+BASE_PORT + 10 N (physics) and BASE_PORT + 10 N + 1 (flight controller). Another host joins by passing its
+own endpoints (`connect`) or a zenohd router, e.g. FCSIM_ZENOH_CONNECT=tcp/10.0.0.5:7447.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import queue
+import socket
+from collections.abc import Callable
+
+import zenoh
+
+BASE_PORT = 7447
+PORTS_PER_INSTANCE = 10
+
+
+def key(instance: int, topic: str) -> str:
+    return f"fcsim/{instance}/{topic}"
+
+
+def zenoh_port(instance: int, role: str) -> int:
+    """TCP port the given role ("physics" or "fc") listens on for this instance."""
+    return BASE_PORT + PORTS_PER_INSTANCE * instance + (0 if role == "physics" else 1)
+
+
+class PortInUse(RuntimeError):
+    pass
+
+
+def check_port_free(port: int, host: str = "127.0.0.1") -> None:
+    """Raise PortInUse with a clear message if something already listens on host:port."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind((host, port))
+        except OSError as exc:
+            raise PortInUse(f"port {port} on {host} is already in use ({exc.strerror}); another fcsim instance? "
+                            "pick another --instance") from exc
+
+
+def open_session(listen: list[str], connect: list[str]) -> zenoh.Session:
+    """A zenoh peer session. Extra connect endpoints come from FCSIM_ZENOH_CONNECT (comma-separated)."""
+    extra = [e for e in os.environ.get("FCSIM_ZENOH_CONNECT", "").split(",") if e]
+    config = {
+        "mode": "peer",
+        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
+        "listen": {"endpoints": listen},
+        "connect": {"endpoints": connect + extra},
+    }
+    return zenoh.open(zenoh.Config.from_json5(json.dumps(config)))
+
+
+def instance_session(instance: int, role: str) -> zenoh.Session:
+    """The session of one process of an instance: listens on its own loopback port, connects to its peer."""
+    own = zenoh_port(instance, role)
+    peer = zenoh_port(instance, "fc" if role == "physics" else "physics")
+    check_port_free(own)
+    return open_session([f"tcp/127.0.0.1:{own}"], [f"tcp/127.0.0.1:{peer}"])
+
+
+class Inbox:
+    """Payloads of one key expression, queued by zenoh's callback thread; `get(timeout)` waits for one."""
+
+    def __init__(self, session: zenoh.Session, key_expr: str) -> None:
+        self._queue: queue.SimpleQueue[bytes] = queue.SimpleQueue()
+        self._sub = session.declare_subscriber(key_expr, self._on_sample)
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        self._queue.put(sample.payload.to_bytes())
+
+    def get(self, timeout: float | None) -> bytes | None:
+        """The next payload, or None after timeout seconds."""
+        try:
+            return self._queue.get(timeout=timeout)
+        except queue.Empty:
+            return None
+
+    def drain(self) -> list[bytes]:
+        out = []
+        while True:
+            try:
+                out.append(self._queue.get_nowait())
+            except queue.Empty:
+                return out
+
+
+def publisher(session: zenoh.Session, key_expr: str) -> Callable[[bytes], None]:
+    """A put function for a key, reliable and blocking under congestion (lockstep frames must not be dropped)."""
+    pub = session.declare_publisher(key_expr, congestion_control=zenoh.CongestionControl.BLOCK)
+    return pub.put

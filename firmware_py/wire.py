@@ -1,0 +1,135 @@
+"""Binary wire frames between the physics process and the flight controller (over zenoh).
+
+Every payload starts with a 20-byte header, little-endian: magic b"FCSM", version (u16), kind (u16),
+seq (u64), then the body for that kind. A payload of the wrong magic, version, kind or size raises WireError
+with the reason; nothing is half-read.
+
+  SENSORS   (physics -> FC)  sim time t (s) + SensorFrame arrays (SI units, world z up, body FLU)
+  ACTUATORS (FC -> physics)  sim time t of the sensor frame answered + thrust commands (N) + status
+  FAULT     (anyone -> physics, FC)  rotor (1-4), effectiveness lambda (0 lost .. 1 healthy), annunciate flag
+  EVENT     (FC -> anyone)   sim time t (s) + UTF-8 text (variable length, at most MAX_TEXT bytes)
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass
+from enum import IntEnum
+
+import numpy as np
+
+from firmware_py.frames import ActuatorFrame, SensorFrame
+
+MAGIC = b"FCSM"
+VERSION = 1
+MAX_TEXT = 1024
+_HEADER = struct.Struct("<4sHHQ")
+
+
+class Kind(IntEnum):
+    SENSORS = 1
+    ACTUATORS = 2
+    FAULT = 3
+    EVENT = 4
+
+
+class WireError(ValueError):
+    """A payload that is not a valid frame of the expected kind (the message says why)."""
+
+
+_SENSORS = struct.Struct("<d20d")  # t, position 3, velocity 3, quaternion 4, rate 3, specific force 3, speeds 4
+_ACTUATORS = struct.Struct("<d4d??BB3d3d")  # t, thrust 4, armed, flying, mode, configuration, n_body, n_bar
+_FAULT = struct.Struct("<Bd?")  # rotor, effectiveness, annunciated
+_EVENT = struct.Struct("<dH")  # t, text length (then the text)
+
+
+@dataclass(frozen=True)
+class FaultCommand:
+    """Set a rotor's propeller effectiveness; `annunciated`: the flight controller is told at once."""
+
+    rotor: int  # 1..4
+    effectiveness: float  # 0 = propeller lost, 1 = healthy
+    annunciated: bool = True
+
+
+def _header(kind: Kind, seq: int) -> bytes:
+    return _HEADER.pack(MAGIC, VERSION, int(kind), seq)
+
+
+def _body(payload: bytes, kind: Kind, size: int | None) -> tuple[int, memoryview]:
+    """Validate the header; return (seq, body). size: exact body size, or None for variable length."""
+    if len(payload) < _HEADER.size:
+        raise WireError(f"{kind.name}: {len(payload)} bytes is shorter than the {_HEADER.size}-byte header")
+    magic, version, got, seq = _HEADER.unpack_from(payload)
+    if magic != MAGIC:
+        raise WireError(f"{kind.name}: bad magic {magic!r} (not an fcsim frame)")
+    if version != VERSION:
+        raise WireError(f"{kind.name}: wire version {version}, this build speaks version {VERSION}")
+    if got != kind:
+        raise WireError(f"expected a {kind.name} frame, got kind {got}")
+    body = memoryview(payload)[_HEADER.size :]
+    if size is not None and len(body) != size:
+        raise WireError(f"{kind.name}: body of {len(body)} bytes, expected {size}")
+    return seq, body
+
+
+def encode_sensors(frame: SensorFrame) -> bytes:
+    return _header(Kind.SENSORS, frame.seq) + _SENSORS.pack(
+        frame.time_s, *frame.position_m, *frame.velocity_m_s, *frame.attitude, *frame.angular_rate_rad_s,
+        *frame.specific_force_m_s2, *frame.rotor_speed_rad_s,
+    )
+
+
+def decode_sensors(payload: bytes) -> SensorFrame:
+    seq, body = _body(payload, Kind.SENSORS, _SENSORS.size)
+    v = _SENSORS.unpack(body)
+    a = np.array(v[1:])
+    if not np.all(np.isfinite(a)) or not np.isfinite(v[0]):
+        raise WireError("SENSORS: non-finite values")
+    return SensorFrame(seq, v[0], a[0:3], a[3:6], a[6:10], a[10:13], a[13:16], a[16:20])
+
+
+def encode_actuators(frame: ActuatorFrame, time_s: float) -> bytes:
+    return _header(Kind.ACTUATORS, frame.seq) + _ACTUATORS.pack(
+        time_s, *frame.thrust_cmd_n, frame.armed, frame.flying, frame.mode, frame.configuration,
+        *frame.n_body, *frame.n_bar,
+    )
+
+
+def decode_actuators(payload: bytes) -> tuple[ActuatorFrame, float]:
+    """(frame, sim time of the sensor frame it answers). Non-finite thrust commands are rejected."""
+    seq, body = _body(payload, Kind.ACTUATORS, _ACTUATORS.size)
+    v = _ACTUATORS.unpack(body)
+    thrust = np.array(v[1:5])
+    if not np.all(np.isfinite(thrust)):
+        raise WireError("ACTUATORS: non-finite thrust command")
+    return ActuatorFrame(seq, thrust, v[5], v[6], v[7], v[8], np.array(v[9:12]), np.array(v[12:15])), v[0]
+
+
+def encode_fault(cmd: FaultCommand, seq: int = 0) -> bytes:
+    return _header(Kind.FAULT, seq) + _FAULT.pack(cmd.rotor, cmd.effectiveness, cmd.annunciated)
+
+
+def decode_fault(payload: bytes) -> FaultCommand:
+    _, body = _body(payload, Kind.FAULT, _FAULT.size)
+    rotor, lam, annunciated = _FAULT.unpack(body)
+    if rotor not in (1, 2, 3, 4):
+        raise WireError(f"FAULT: rotor {rotor} is not 1..4")
+    if not 0.0 <= lam <= 1.0:
+        raise WireError(f"FAULT: effectiveness {lam} is not within [0, 1]")
+    return FaultCommand(rotor, lam, annunciated)
+
+
+def encode_event(time_s: float, text: str, seq: int = 0) -> bytes:
+    data = text.encode()[:MAX_TEXT]
+    return _header(Kind.EVENT, seq) + _EVENT.pack(time_s, len(data)) + data
+
+
+def decode_event(payload: bytes) -> tuple[float, str]:
+    _, body = _body(payload, Kind.EVENT, None)
+    if len(body) < _EVENT.size:
+        raise WireError("EVENT: truncated")
+    t, n = _EVENT.unpack_from(body)
+    if len(body) != _EVENT.size + n or n > MAX_TEXT:
+        raise WireError(f"EVENT: text length {n} does not match the {len(body) - _EVENT.size} bytes sent")
+    return t, bytes(body[_EVENT.size :]).decode(errors="replace")
