@@ -1,7 +1,8 @@
 """Zenoh sessions and key expressions of an fcsim instance (the distribution layer; nothing home-made).
 
 Keys: fcsim/<instance>/{sensors, actuators, faults, events, truth}. Default configuration: peer mode,
-multicast and gossip scouting off, listening on loopback only (environment.md). Instance N uses
+multicast and gossip scouting off, listening on loopback only (environment.md), and the low-latency unicast
+transport (no batching; QoS off), which every peer of an instance must use too. Instance N uses
 BASE_PORT + 10 N (physics) and BASE_PORT + 10 N + 1 (flight controller). Another host joins by passing its
 own endpoints (`connect`) or a zenohd router, e.g. FCSIM_ZENOH_CONNECT=tcp/10.0.0.5:7447.
 """
@@ -52,6 +53,8 @@ def open_session(listen: list[str], connect: list[str]) -> zenoh.Session:
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
         "listen": {"endpoints": listen},
         "connect": {"endpoints": connect + extra},
+        # Lockstep exchanges one small frame each way per tick: no batching (every peer must agree).
+        "transport": {"unicast": {"lowlatency": True, "qos": {"enabled": False}}},
     }
     return zenoh.open(zenoh.Config.from_json5(json.dumps(config)))
 

@@ -38,7 +38,8 @@ class WireError(ValueError):
 
 
 _SENSORS = struct.Struct("<d20d")  # t, position 3, velocity 3, quaternion 4, rate 3, specific force 3, speeds 4
-_ACTUATORS = struct.Struct("<d4d??BB3d3d")  # t, thrust 4, armed, flying, mode, configuration, n_body, n_bar
+_ACTUATORS = struct.Struct("<d4d3d3d??BB")  # t, thrust 4, n_body 3, n_bar 3, armed, flying, mode, configuration
+_ACTUATOR_DOUBLES = 11
 _FAULT = struct.Struct("<Bd?")  # rotor, effectiveness, annunciated
 _EVENT = struct.Struct("<dH")  # t, text length (then the text)
 
@@ -82,28 +83,28 @@ def encode_sensors(frame: SensorFrame) -> bytes:
 
 def decode_sensors(payload: bytes) -> SensorFrame:
     seq, body = _body(payload, Kind.SENSORS, _SENSORS.size)
-    v = _SENSORS.unpack(body)
-    a = np.array(v[1:])
-    if not np.all(np.isfinite(a)) or not np.isfinite(v[0]):
+    v = np.frombuffer(body, dtype="<f8")
+    if not np.isfinite(v.sum()):
         raise WireError("SENSORS: non-finite values")
-    return SensorFrame(seq, v[0], a[0:3], a[3:6], a[6:10], a[10:13], a[13:16], a[16:20])
+    return SensorFrame(seq, float(v[0]), v[1:4], v[4:7], v[7:11], v[11:14], v[14:17], v[17:21])
 
 
 def encode_actuators(frame: ActuatorFrame, time_s: float) -> bytes:
     return _header(Kind.ACTUATORS, frame.seq) + _ACTUATORS.pack(
-        time_s, *frame.thrust_cmd_n, frame.armed, frame.flying, frame.mode, frame.configuration,
-        *frame.n_body, *frame.n_bar,
+        time_s, *frame.thrust_cmd_n, *frame.n_body, *frame.n_bar, frame.armed, frame.flying, frame.mode,
+        frame.configuration,
     )
 
 
 def decode_actuators(payload: bytes) -> tuple[ActuatorFrame, float]:
     """(frame, sim time of the sensor frame it answers). Non-finite thrust commands are rejected."""
     seq, body = _body(payload, Kind.ACTUATORS, _ACTUATORS.size)
-    v = _ACTUATORS.unpack(body)
-    thrust = np.array(v[1:5])
-    if not np.all(np.isfinite(thrust)):
+    v = np.frombuffer(body, dtype="<f8", count=_ACTUATOR_DOUBLES)
+    if not np.isfinite(v[1:5].sum()):
         raise WireError("ACTUATORS: non-finite thrust command")
-    return ActuatorFrame(seq, thrust, v[5], v[6], v[7], v[8], np.array(v[9:12]), np.array(v[12:15])), v[0]
+    armed, flying, mode, configuration = body[8 * _ACTUATOR_DOUBLES :]
+    frame = ActuatorFrame(seq, v[1:5], bool(armed), bool(flying), mode, configuration, v[5:8], v[8:11])
+    return frame, float(v[0])
 
 
 def encode_fault(cmd: FaultCommand, seq: int = 0) -> bytes:

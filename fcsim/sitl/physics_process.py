@@ -18,6 +18,8 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 from fcsim.runner import CONTROL_PERIOD_S, ScenarioWorld
 from fcsim.scenarios import SCENARIOS, service_scenario
 from fcsim.sitl.pacing import Pacer, parse_speed
@@ -52,6 +54,7 @@ class PhysicsProcess:
         self.resends = 0
         self.stop = False
         self._started: float | None = None
+        self.round_trips: list[float] = []  # wall time from publishing sensors k to receiving actuators k (s)
 
     # --- shared per tick ---------------------------------------------------------------------------------
     def _apply_external_faults(self, t: float) -> None:
@@ -111,8 +114,10 @@ class PhysicsProcess:
             self.world.before_tick(t)
             self._apply_external_faults(t)
             sensors = wire.encode_sensors(self.world.sim.sensor_frame(k))
+            sent = time.perf_counter()
             self.put_sensors(sensors)
             act = self._await_actuators(k, sensors)
+            self.round_trips.append(time.perf_counter() - sent)
             if k == 0:
                 self._started = time.monotonic()  # the loop's speed is timed from the first answer
                 pacer = Pacer(self.args.speed)
@@ -165,6 +170,11 @@ class PhysicsProcess:
     def finish(self) -> None:
         w = self.world
         loop_s = time.monotonic() - self._started if self._started else float("nan")
+        rtt = np.array(self.round_trips[1:]) * 1e3 if len(self.round_trips) > 1 else np.full(1, np.nan)
+        w.log.metadata.update(round_trip_ms={"median": float(np.median(rtt)), "p99": float(np.percentile(rtt, 99)),
+                                             "max": float(rtt.max())})
+        log(f"lockstep round trip (sensors out -> actuators in): median {np.median(rtt):.3f} ms, "
+            f"p99 {np.percentile(rtt, 99):.3f} ms, max {rtt.max():.1f} ms")
         w.log.metadata.update(loop_wall_s=loop_s, outcome=w.outcome.name, rejected_frames=self.rejected, resends=self.resends,
                               touchdowns=[t.__dict__ for t in w.sim.touchdowns], mode=self.args.mode)
         if self.args.log_out:
