@@ -171,16 +171,31 @@ class PhysicsProcess:
         w = self.world
         loop_s = time.monotonic() - self._started if self._started else float("nan")
         rtt = np.array(self.round_trips[1:]) * 1e3 if len(self.round_trips) > 1 else np.full(1, np.nan)
-        w.log.metadata.update(round_trip_ms={"median": float(np.median(rtt)), "p99": float(np.percentile(rtt, 99)),
-                                             "max": float(rtt.max())})
-        log(f"lockstep round trip (sensors out -> actuators in): median {np.median(rtt):.3f} ms, "
-            f"p99 {np.percentile(rtt, 99):.3f} ms, max {rtt.max():.1f} ms")
-        w.log.metadata.update(loop_wall_s=loop_s, outcome=w.outcome.name, rejected_frames=self.rejected, resends=self.resends,
-                              touchdowns=[t.__dict__ for t in w.sim.touchdowns], mode=self.args.mode)
+        w.log.metadata.update(
+            round_trip_ms={
+                "median": float(np.median(rtt)),
+                "p99": float(np.percentile(rtt, 99)),
+                "max": float(rtt.max()),
+            }
+        )
+        log(
+            f"lockstep round trip (sensors out -> actuators in): median {np.median(rtt):.3f} ms, "
+            f"p99 {np.percentile(rtt, 99):.3f} ms, max {rtt.max():.1f} ms"
+        )
+        w.log.metadata.update(
+            loop_wall_s=loop_s,
+            outcome=w.outcome.name,
+            rejected_frames=self.rejected,
+            resends=self.resends,
+            touchdowns=[t.__dict__ for t in w.sim.touchdowns],
+            mode=self.args.mode,
+        )
         if self.args.log_out:
             w.log.save(Path(self.args.log_out))
-        log(f"done: {w.outcome.value}; sim time {w.sim.time_s:.3f} s in {loop_s:.2f} s wall "
-            f"({w.sim.time_s / loop_s:.1f}x real time); {self.resends} re-requests, {self.rejected} rejected frames")
+        log(
+            f"done: {w.outcome.value}; sim time {w.sim.time_s:.3f} s in {loop_s:.2f} s wall "
+            f"({w.sim.time_s / loop_s:.1f}x real time); {self.resends} re-requests, {self.rejected} rejected frames"
+        )
         self.session.close()
 
 
