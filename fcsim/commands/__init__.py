@@ -1,5 +1,5 @@
 """Subcommands of `fcsim`. Each module has `register(subparsers)`, which adds its parser and sets `run`."""
 
-from fcsim.commands import bifilar, hover, paper, scenario
+from fcsim.commands import bifilar, hover, paper, scenario, sitl
 
-SUBCOMMANDS = [scenario, paper, hover, bifilar]
+SUBCOMMANDS = [sitl, scenario, paper, hover, bifilar]

@@ -36,6 +36,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="directory for the outputs (default: runs/<scenario>/)")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout instead of a table")
     p.add_argument("--no-plots", action="store_true", help="write the CSV logs and scores only")
+    p.add_argument("--processes", action="store_true",
+                   help="fly through the two SITL processes over zenoh in lockstep (same trajectory as in-process)")
     p.set_defaults(run=run)
 
 
@@ -58,10 +60,22 @@ def list_text(scenarios: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def fly(name: str, controller: str, vehicle: str, seed: int, label: str | None = None) -> Any:
-    """One run via fcsim.runner.run_scenario with a progress bar on stderr."""
+def fly(name: str, controller: str, vehicle: str, seed: int, label: str | None = None,
+        processes: bool = False) -> Any:
+    """One run via fcsim.runner.run_scenario with a progress bar on stderr (or through the SITL processes)."""
     from fcsim.progress import ProgressBar
     from fcsim.runner import run_scenario
+
+    if processes:
+        from fcsim.cli import CommandError
+        from fcsim.sitl.launcher import LaunchError, run_in_processes
+
+        print(f"{label or name}: flying through the physics and flight-controller processes (lockstep)",
+              file=sys.stderr)
+        try:
+            return run_in_processes(name, controller=controller, vehicle=vehicle, seed=seed)
+        except LaunchError as exc:
+            raise CommandError(str(exc)) from None
 
     bar = ProgressBar(label or f"{name} {controller} {vehicle}", stream=sys.stderr)
     try:
@@ -136,7 +150,7 @@ def run(args: argparse.Namespace) -> int:
         label = f"{args.name} {controller.upper()} {args.vehicle}"
         if len(controllers) > 1:
             label += f" ({i + 1}/{len(controllers)})"
-        results.append(fly(args.name, controller, args.vehicle, args.seed, label))
+        results.append(fly(args.name, controller, args.vehicle, args.seed, label, processes=args.processes))
     scores = [metrics.score(r.log, t_end=t_end) for r in results]
     outputs = report.write_run_outputs(results, out_dir, plots=not args.no_plots, scores=scores)
     records = [report.run_record(r, s) for r, s in zip(results, scores, strict=True)]

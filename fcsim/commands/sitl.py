@@ -1,0 +1,67 @@
+"""`fcsim sitl`: the SITL service — physics and flight-controller processes over zenoh, until stopped."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import tempfile
+from pathlib import Path
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("sitl", help="run the SITL service (physics + flight controller over zenoh)",
+                       description="Start the physics and flight-controller processes of one instance, print "
+                       "the port and key map, and run until Ctrl-C or SIGTERM (both processes are stopped).")
+    p.add_argument("--vehicle", default="mueller2014", help="vehicle preset or .toml path (default mueller2014)")
+    p.add_argument("--controller", choices=("lqi", "mpc"), default="lqi", help="reduced-attitude controller")
+    p.add_argument("--speed", default="1", help="lockstep pacing: 1 = real time, N = N x faster, max (default 1)")
+    p.add_argument("--realtime", action="store_true",
+                   help="free-running real time instead of lockstep (physics on the wall clock)")
+    p.add_argument("--instance", type=int, default=0, help="instance N: offsets every port and key; sysid N + 1")
+    p.add_argument("--seed", type=int, default=0, help="seed of the sensor noise and gusts")
+    p.add_argument("--scenario", help="fly this scenario instead of waiting on the ground")
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from fcsim.cli import CommandError
+    from fcsim.commands.scenario import check_vehicle
+    from fcsim.scenarios import SCENARIOS
+    from fcsim.sitl.launcher import Instance, InstanceConfig, LaunchError
+    from fcsim.sitl.pacing import parse_speed
+
+    if args.instance < 0 or args.instance > 500:
+        raise CommandError("--instance must be within 0..500")
+    try:
+        parse_speed(args.speed)
+    except ValueError as exc:
+        raise CommandError(str(exc)) from None
+    check_vehicle(args.vehicle)
+    if args.scenario and args.scenario not in SCENARIOS:
+        raise CommandError(f"unknown scenario {args.scenario!r}; available: {', '.join(SCENARIOS)}")
+    config = InstanceConfig(args.instance, args.vehicle, args.controller, args.seed,
+                            "realtime" if args.realtime else "lockstep", args.speed, args.scenario)
+    with tempfile.TemporaryDirectory(prefix="fcsim-sitl-") as tmp:
+        instance = Instance(config, Path(tmp))
+        stopping = []
+
+        def on_signal(signum: int, _frame) -> None:
+            stopping.append(signum)
+            raise KeyboardInterrupt
+
+        signal.signal(signal.SIGTERM, on_signal)
+        try:
+            instance.start()
+        except LaunchError as exc:
+            raise CommandError(str(exc)) from None
+        print(config.port_map(), flush=True)
+        print("Ctrl-C stops both processes.", flush=True)
+        try:
+            code, message = instance.wait()
+        except KeyboardInterrupt:
+            instance.stop()
+            print("fcsim sitl: stopped", file=sys.stderr)
+            return 0
+        print(f"fcsim sitl: {message}", file=sys.stderr)
+        return code

@@ -1,0 +1,152 @@
+"""Launcher of a SITL instance: starts the flight-controller and physics processes, watches them, stops them.
+
+Children get SIGTERM if the launcher itself dies (Linux PR_SET_PDEATHSIG), so no orphan is ever left.
+If one child exits unexpectedly, the other is stopped and the launcher reports which one died.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import json
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from fcsim.flightlog import FlightLog
+from fcsim.physics.simulator import Touchdown
+from firmware_py.script import CommandScript
+from firmware_py.transport import PortInUse, check_port_free, key, zenoh_port
+
+STOP_GRACE_S = 3.0
+
+
+class LaunchError(RuntimeError):
+    """The instance could not start or a process died; the message names which and why."""
+
+
+@dataclass(frozen=True)
+class InstanceConfig:
+    instance: int = 0
+    vehicle: str = "mueller2014"
+    controller: str = "lqi"
+    seed: int = 0
+    mode: str = "lockstep"  # or "realtime"
+    speed: str = "1"  # lockstep pacing: "1", "N", "max"
+    scenario: str | None = None  # None: the service (on the ground, until stopped)
+
+    def port_map(self) -> str:
+        i = self.instance
+        return "\n".join([
+            f"fcsim SITL instance {i}: {self.mode}" + (f", speed {self.speed}" if self.mode == "lockstep" else "")
+            + f"; vehicle {self.vehicle}, controller {self.controller}, seed {self.seed}",
+            f"  zenoh    physics tcp/127.0.0.1:{zenoh_port(i, 'physics')}   "
+            f"flight controller tcp/127.0.0.1:{zenoh_port(i, 'fc')}",
+            "  keys     " + "  ".join(key(i, t) for t in ("sensors", "actuators", "faults", "events")),
+            f"  MAVLink  sysid {i + 1}",
+        ])
+
+
+def _die_with_parent() -> None:
+    """In the child before exec: get SIGTERM when the launcher dies."""
+    with contextlib.suppress(OSError):
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+
+
+class Instance:
+    """The two processes of one SITL instance."""
+
+    def __init__(self, config: InstanceConfig, workdir: Path, log_out: Path | None = None,
+                 stderr=None) -> None:
+        self.config = config
+        self.workdir = workdir
+        self.log_out = log_out
+        self.stderr = stderr
+        self.procs: dict[str, subprocess.Popen] = {}
+
+    def start(self) -> None:
+        c = self.config
+        for role in ("physics", "fc"):
+            try:
+                check_port_free(zenoh_port(c.instance, role))
+            except PortInUse as exc:
+                raise LaunchError(f"instance {c.instance}: {exc}") from exc
+        common = ["--instance", str(c.instance), "--vehicle", c.vehicle, "--controller", c.controller,
+                  "--mode", c.mode]
+        fc_cmd = [sys.executable, "-m", "firmware_py.process", *common]
+        phys_cmd = [sys.executable, "-m", "fcsim.sitl.physics_process", *common, "--seed", str(c.seed),
+                    "--speed", c.speed]
+        if c.scenario:
+            from fcsim.scenarios import SCENARIOS, controller_commands
+
+            script = self.workdir / f"instance{c.instance}_script.json"
+            script.write_text(CommandScript(controller_commands(SCENARIOS[c.scenario])).to_json())
+            fc_cmd += ["--script", str(script)]
+            phys_cmd += ["--scenario", c.scenario]
+        if self.log_out:
+            phys_cmd += ["--log-out", str(self.log_out)]
+        self.procs["flight controller"] = subprocess.Popen(fc_cmd, preexec_fn=_die_with_parent,
+                                                           stderr=self.stderr, stdin=subprocess.DEVNULL)
+        self.procs["physics"] = subprocess.Popen(phys_cmd, preexec_fn=_die_with_parent, stderr=self.stderr,
+                                                 stdin=subprocess.DEVNULL)
+
+    def wait(self, scenario_done_ok: bool = True) -> tuple[int, str]:
+        """Block until the instance ends. Returns (exit status, message). In scenario mode a clean exit of the
+        physics process ends the instance normally; any other exit of either process is a failure."""
+        while True:
+            for name, proc in self.procs.items():
+                code = proc.poll()
+                if code is None:
+                    continue
+                if name == "physics" and code == 0 and self.config.scenario and scenario_done_ok:
+                    self.stop()
+                    return 0, "scenario finished"
+                self.stop()
+                how = f"killed by signal {-code}" if code < 0 else f"exited with status {code}"
+                return 1, f"instance {self.config.instance}: the {name} process {how}"
+            time.sleep(0.02)
+
+    def stop(self) -> None:
+        """SIGTERM both, SIGKILL what is still running after STOP_GRACE_S."""
+        for proc in self.procs.values():
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGTERM)
+        deadline = time.monotonic() + STOP_GRACE_S
+        for proc in self.procs.values():
+            try:
+                proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+
+    @property
+    def pids(self) -> dict[str, int]:
+        return {name: p.pid for name, p in self.procs.items()}
+
+
+def run_in_processes(scenario: str, *, controller: str = "lqi", vehicle: str = "mueller2014", seed: int = 0,
+                     instance: int = 0, speed: str = "max", stderr=None):
+    """Fly a scenario through the two SITL processes in lockstep; returns a fcsim.runner.RunResult."""
+    from fcsim.runner import RunOutcome, RunResult
+
+    with tempfile.TemporaryDirectory(prefix="fcsim-sitl-") as tmp:
+        log_path = Path(tmp) / "flight.npz"
+        config = InstanceConfig(instance, vehicle, controller, seed, "lockstep", speed, scenario)
+        inst = Instance(config, Path(tmp), log_out=log_path, stderr=stderr)
+        started = time.perf_counter()
+        inst.start()
+        try:
+            code, message = inst.wait()
+        finally:
+            inst.stop()
+        if code != 0 or not log_path.exists():
+            raise LaunchError(message if code else f"instance {instance}: no flight log was written")
+        log = FlightLog.load(log_path)
+    meta = log.metadata
+    touchdowns = [Touchdown(**{**t, "attitude": tuple(t["attitude"])}) for t in meta.get("touchdowns", [])]
+    wall = float(meta.get("loop_wall_s", time.perf_counter() - started))
+    return RunResult(scenario, vehicle, controller, seed, log, touchdowns, RunOutcome[meta["outcome"]], wall)
