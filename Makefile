@@ -1,4 +1,4 @@
-# fcsim — quick start: `make paper` (the paper's table) and `make test`.
+# fcsim — quick start: `make sitl` (the SITL service) and `make test`; `make paper` prints the paper's table.
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
@@ -7,7 +7,7 @@ export OPENBLAS_NUM_THREADS := 1
 export OMP_NUM_THREADS := 1
 export MPLBACKEND := Agg
 
-.PHONY: setup paper test lint bench clean
+.PHONY: setup sitl paper test lint bench clean
 
 setup: $(STAMP)
 
@@ -16,6 +16,9 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install --quiet --upgrade pip
 	$(BIN)/pip install --quiet -e '.[dev]'
 	touch $(STAMP)
+
+sitl: $(STAMP)
+	$(BIN)/fcsim sitl
 
 paper: $(STAMP)
 	$(BIN)/fcsim paper

@@ -79,6 +79,16 @@ class FlightController:
         self.n_bar = np.array([0.0, 0.0, 1.0])
         self.events: list[tuple[float, str]] = []
 
+    def prepare(self) -> None:
+        """Design the reduced-attitude controllers of every survivable failure now (boot time), so a failure in
+        flight costs no design time: a real-time loop cannot stop for it. In-process runs may skip this."""
+        for failed in ((1,), (2,), (3,), (4,), (1, 3), (2, 4)):
+            try:
+                build_reduced_attitude_controller(self.airframe, frozenset(failed), self.settings, self.dt,
+                                                  kind=self.settings.reduced_attitude)
+            except HoverError:
+                continue
+
     # --- command API ------------------------------------------------------------------------------------
     def arm(self) -> None:
         self.commander.arm(self.last_position)

@@ -40,6 +40,7 @@ class FlightControllerProcess:
         self.args = args
         airframe = load_airframe(args.vehicle)
         self.fc = FlightController(airframe, ControllerSettings(reduced_attitude=args.controller))
+        self.fc.prepare()  # before connecting: the physics waits for the first answer
         self.script = CommandScript.load(args.script) if args.script else CommandScript([])
         self.session = instance_session(args.instance, "fc")
         self.sensors = Inbox(self.session, key(args.instance, "sensors"))
@@ -150,10 +151,15 @@ class FlightControllerProcess:
                 if decoded is not None and decoded.seq > last_seq:
                     frame = decoded
             if frame is not None:
+                first = last_seq < 0
                 last_seq = frame.seq
                 last_wall, last_t = now, frame.time_s
                 self._found_physics(frame.time_s)
                 self.put_actuators(self._step(frame))
+                if first:  # statistics count from the first answered frame (start-up is not a deadline miss)
+                    ticks = overruns = 0
+                    periods.clear()
+                    next_tick = time.monotonic()
             elif last_seq >= 0:
                 self._check_physics(last_wall, last_t)
             ticks += 1

@@ -6,7 +6,8 @@ Lockstep: publish the sensor frame of tick k, wait for the actuator frame answer
 period, repeat. A reply that does not come within RESEND_S is re-requested by publishing the same sensor frame
 again (the flight controller answers a repeated frame with the same actuator frame), so sim time never jumps.
 Without an answer for PEER_TIMEOUT_S the flight controller is reported dead and the process exits with status 3.
-Real time: integrate on the wall clock with the latest command held, publishing sensors every period.
+Real time: after a first answered frame, free-run on the wall clock: publish sensors at the start of each
+period, integrate at its end with the newest command (held if none came).
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ from firmware_py.transport import Inbox, PortInUse, instance_session, key, publi
 RESEND_S = 0.02
 PEER_TIMEOUT_S = 1.0
 STARTUP_TIMEOUT_S = 30.0
+REALTIME_MARGIN_S = 0.0003  # integrate this long before the period ends
 EXIT_PEER_LOST = 3
 
 
@@ -135,12 +137,24 @@ class PhysicsProcess:
 
     # --- real time ---------------------------------------------------------------------------------------
     def run_realtime(self) -> int:
-        latest = ActuatorFrame(seq=-1)
         period = CONTROL_PERIOD_S
+        # Handshake as in lockstep for tick 0, so the wall clock starts once the flight controller answers.
+        self.world.before_tick(0.0)
+        sensors = wire.encode_sensors(self.world.sim.sensor_frame(0))
+        self.put_sensors(sensors)
+        first = self._await_actuators(0, sensors)
+        if first is None:
+            if self.stop:
+                return 0
+            log("flight controller never answered")
+            return EXIT_PEER_LOST
+        latest = first
         start = self._started = time.monotonic()
         duration = self.scenario.duration_s
         last_heard = start
-        k = 0
+        if self.world.after_tick(0.0, latest, last=False):
+            return 0
+        k = 1
         while not self.stop:
             t = k * period
             if t > duration:
@@ -148,6 +162,10 @@ class PhysicsProcess:
             self.world.before_tick(t)
             self._apply_external_faults(t)
             self.put_sensors(wire.encode_sensors(self.world.sim.sensor_frame(k)))
+            # Let the flight controller answer within this period, then integrate it with the newest command.
+            delay = start + (k + 1) * period - REALTIME_MARGIN_S - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
             for payload in self.actuators.drain():
                 try:
                     latest, _ = wire.decode_actuators(payload)
@@ -155,16 +173,13 @@ class PhysicsProcess:
                 except wire.WireError as exc:
                     self.rejected += 1
                     log(f"rejected actuator frame: {exc}")
-            if latest.seq >= 0 and time.monotonic() - last_heard > PEER_TIMEOUT_S:
+            if time.monotonic() - last_heard > PEER_TIMEOUT_S:
                 log(f"flight controller lost: no actuator frame for {PEER_TIMEOUT_S:g} s at t = {t:.3f} s")
                 return EXIT_PEER_LOST
             self._collect_events()
             if self.world.after_tick(t, latest, last=False):
                 break
             k += 1
-            delay = start + k * period - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
         return 0
 
     def finish(self) -> None:
