@@ -56,13 +56,17 @@ REPO = Path(__file__).resolve().parent.parent
 VEHICLE = "mueller2014"
 CASES = ("paper-case1", "paper-case2")
 CONTROLLERS = ("lqi", "mpc")
-SECTIONS = ("physics", "scenario", "mpc")
+SECTIONS = ("physics", "scenario", "mpc", "sitl")
 
 # Targets: (comparison, value).
 PHYSICS_RTF_MIN = 200.0  # the issue's target for the physics alone
 SENSORS_RTF_MIN = 100.0  # our own floor for physics plus sensor simulation (noise, frames)
 SCENARIO_RTF_MIN = {"lqi": 25.0, "mpc": 10.0}
 MPC_P99_MAX_MS = 1.0
+SITL_LOCKSTEP_RTF_MIN = 10.0  # paper scenario through two processes, LQI, --speed max
+REALTIME_OVERRUN_MAX_PCT = 0.1  # real-time 500 Hz loop over 60 s
+REALTIME_JITTER_P99_MAX_MS = 1.0
+ROUND_TRIP_INFO_MS = 1.0  # no target in the issue: reported; flagged above 1 ms
 
 FULL_SIM_S = 25.0  # the paper scenario's length; also the physics benchmark's simulated time
 QUICK_PHYSICS_S = 5.0
@@ -91,11 +95,14 @@ class Line:
         return self.value >= self.target if self.at_least else self.value <= self.target
 
     def measured_text(self) -> str:
-        return f"{self.value:,.0f}x" if self.unit == "x real time" else f"{self.value:.3f} ms"
+        if self.unit == "x real time":
+            return f"{self.value:,.1f}x" if self.value < 100 else f"{self.value:,.0f}x"
+        return f"{self.value:.3f} %" if self.unit == "%" else f"{self.value:.3f} ms"
 
     def target_text(self) -> str:
         sign = ">=" if self.at_least else "<="
-        return f"{sign} {self.target:g}x" if self.unit == "x real time" else f"{sign} {self.target:g} ms"
+        suffix = {"x real time": "x", "%": " %"}.get(self.unit, " ms")
+        return f"{sign} {self.target:g}{suffix}"
 
 
 # --- physics ------------------------------------------------------------------------------------------------------
@@ -381,6 +388,49 @@ def print_table(meta: dict, lines: list[Line]) -> None:
                                                                     if failed else ""))
 
 
+def bench_sitl(repeat: int, quick: bool) -> list[Line]:
+    """The paper scenario through the two SITL processes in lockstep, and the real-time loop over 60 s."""
+    import subprocess
+
+    from fcsim.sitl.launcher import run_in_processes
+
+    lines: list[Line] = []
+    walls, medians, p99s = [], [], []
+    for i in range(repeat):
+        result = run_in_processes("paper-case1", controller="lqi", instance=90, speed="max",
+                                  stderr=subprocess.DEVNULL)
+        rtt = result.log.metadata["round_trip_ms"]
+        walls.append(result.wall_time_s)
+        medians.append(rtt["median"])
+        p99s.append(rtt["p99"])
+        log(f"  sitl lockstep paper-case1 LQI: run {i + 1}/{repeat}: {result.wall_time_s:.2f} s wall, "
+            f"round trip median {rtt['median']:.3f} ms")
+    wall = statistics.median(walls)
+    lines.append(Line("sitl", "sitl: paper-case1 lockstep, 2 processes, LQI", FULL_SIM_S / wall, "x real time",
+                      SITL_LOCKSTEP_RTF_MIN, True, {"wall_times_s": walls},
+                      note=f"{wall:.2f} s wall for 25 s (the loop, from the first answered frame)"))
+    lines.append(Line("sitl", "sitl: zenoh round trip per step, median", statistics.median(medians), "ms",
+                      ROUND_TRIP_INFO_MS, False, {"medians_ms": medians},
+                      note="sensors published -> actuators received, flight-controller step included"))
+    lines.append(Line("sitl", "sitl: zenoh round trip per step, p99", statistics.median(p99s), "ms",
+                      ROUND_TRIP_INFO_MS, False, {"p99s_ms": p99s}))
+    scenario = "hover-loss-4" if quick else "endurance-loss-4"
+    cmd = [sys.executable, "-m", "fcsim.cli", "sitl", "--realtime", "--instance", "91", "--scenario", scenario]
+    log(f"  sitl real time: {scenario} (wall-clock paced) ...")
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=180)
+    stats_line = next((ln for ln in proc.stderr.splitlines() if ln.startswith("fc stats:")), None)
+    if stats_line is None:
+        raise RuntimeError(f"real-time run printed no statistics:\n{proc.stderr[-2000:]}")
+    stats = json.loads(stats_line.split(":", 1)[1])
+    lines.append(Line("sitl", "sitl: real time 500 Hz, deadline overruns", 100 * stats["overrun_fraction"], "%",
+                      REALTIME_OVERRUN_MAX_PCT, False, stats,
+                      note=f"{stats['overruns']} of {stats['ticks']} ticks ({scenario})"))
+    lines.append(Line("sitl", "sitl: real time 500 Hz, loop-period jitter p99", stats["period_jitter_p99_ms"],
+                      "ms", REALTIME_JITTER_P99_MAX_MS, False, stats,
+                      note=f"max {stats['period_jitter_max_ms']:.1f} ms"))
+    return lines
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         description="fcsim speed benchmarks: physics real-time factor, paper scenario (LQI and MPC) real-time "
@@ -416,6 +466,9 @@ def main(argv: list[str] | None = None) -> int:
     if "mpc" in sections:
         log("mpc ...")
         lines += bench_mpc(runs)
+    if "sitl" in sections:
+        log("sitl ...")
+        lines += bench_sitl(1 if args.quick else repeat, args.quick)
     meta["benchmark_wall_time_s"] = round(time.perf_counter() - started, 1)
     log(f"done in {meta['benchmark_wall_time_s']:.0f} s")
 

@@ -131,6 +131,15 @@ def service_scenario() -> Scenario:
                     duration_s=math.inf, actions=(), start_position=None)
 
 
+def endurance() -> Scenario:
+    return Scenario(
+        name="endurance-loss-4",
+        description="hover at (0, 0, 2) m for 60 s, rotor 4 lost at 5 s (the real-time loop benchmark)",
+        duration_s=60.0,
+        actions=(Failure(5.0, (4,)),),
+    )
+
+
 def _all() -> dict[str, Scenario]:
     scenarios = [
         paper_case(1),
@@ -140,6 +149,7 @@ def _all() -> dict[str, Scenario]:
         land_after_failure(2),
     ]
     scenarios += [hover_loss((r,)) for r in (1, 2, 3, 4)] + [hover_loss((1, 3)), hover_loss((2, 4))]
+    scenarios.append(endurance())
     return {s.name: s for s in scenarios}
 
 

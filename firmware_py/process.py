@@ -14,6 +14,7 @@ overruns and loop-period jitter; the figures are printed as one JSON line ("fc s
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import signal
 import sys
@@ -41,6 +42,7 @@ class FlightControllerProcess:
         airframe = load_airframe(args.vehicle)
         self.fc = FlightController(airframe, ControllerSettings(reduced_attitude=args.controller))
         self.fc.prepare()  # before connecting: the physics waits for the first answer
+        gc.freeze()  # what exists now is never collected: no long collector pauses in the loop
         self.script = CommandScript.load(args.script) if args.script else CommandScript([])
         self.session = instance_session(args.instance, "fc")
         self.sensors = Inbox(self.session, key(args.instance, "sensors"))
@@ -52,6 +54,7 @@ class FlightControllerProcess:
         self.duplicates = 0
         self.physics_lost = False
         self.stats: dict[str, float] = {}
+        self.work_times: list[float] = []  # lockstep: from a new sensor frame to its answer sent (s)
 
     def _event(self, time_s: float, text: str) -> None:
         self.put_event(wire.encode_event(time_s, text))
@@ -125,9 +128,14 @@ class FlightControllerProcess:
                     last_seq = -1
                 else:
                     continue
+            began = time.perf_counter()
             answer = self._step(frame)
             last_seq = frame.seq
             self.put_actuators(answer)
+            self.work_times.append(time.perf_counter() - began)
+        if self.work_times:
+            work = np.array(self.work_times) * 1e3
+            self.stats = {"answer_ms_median": float(np.median(work)), "answer_ms_p99": float(np.percentile(work, 99))}
         return 0
 
     # --- real time ---------------------------------------------------------------------------------------

@@ -38,6 +38,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-plots", action="store_true", help="write the CSV logs and scores only")
     p.add_argument("--processes", action="store_true",
                    help="fly through the two SITL processes over zenoh in lockstep (same trajectory as in-process)")
+    p.add_argument("--instance", type=int, default=0,
+                   help="with --processes: the SITL instance N to use (offsets its ports and keys; default 0)")
     p.set_defaults(run=run)
 
 
@@ -61,7 +63,7 @@ def list_text(scenarios: dict[str, Any]) -> str:
 
 
 def fly(name: str, controller: str, vehicle: str, seed: int, label: str | None = None,
-        processes: bool = False) -> Any:
+        processes: bool = False, instance: int = 0) -> Any:
     """One run via fcsim.runner.run_scenario with a progress bar on stderr (or through the SITL processes)."""
     from fcsim.progress import ProgressBar
     from fcsim.runner import run_scenario
@@ -73,7 +75,7 @@ def fly(name: str, controller: str, vehicle: str, seed: int, label: str | None =
         print(f"{label or name}: flying through the physics and flight-controller processes (lockstep)",
               file=sys.stderr)
         try:
-            return run_in_processes(name, controller=controller, vehicle=vehicle, seed=seed)
+            return run_in_processes(name, controller=controller, vehicle=vehicle, seed=seed, instance=instance)
         except LaunchError as exc:
             raise CommandError(str(exc)) from None
 
@@ -137,6 +139,8 @@ def run(args: argparse.Namespace) -> int:
     if args.name not in SCENARIOS:
         raise CommandError(f"unknown scenario {args.name!r}; available: {', '.join(SCENARIOS)}")
     check_vehicle(args.vehicle)
+    if not 0 <= args.instance <= 500:
+        raise CommandError("--instance must be within 0..500")
 
     from fcsim import metrics, report
 
@@ -150,7 +154,8 @@ def run(args: argparse.Namespace) -> int:
         label = f"{args.name} {controller.upper()} {args.vehicle}"
         if len(controllers) > 1:
             label += f" ({i + 1}/{len(controllers)})"
-        results.append(fly(args.name, controller, args.vehicle, args.seed, label, processes=args.processes))
+        results.append(fly(args.name, controller, args.vehicle, args.seed, label, processes=args.processes,
+                           instance=args.instance))
     scores = [metrics.score(r.log, t_end=t_end) for r in results]
     outputs = report.write_run_outputs(results, out_dir, plots=not args.no_plots, scores=scores)
     records = [report.run_record(r, s) for r, s in zip(results, scores, strict=True)]

@@ -24,7 +24,22 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(run=run)
 
 
+def _interrupt(signum: int, _frame) -> None:
+    raise KeyboardInterrupt
+
+
 def run(args: argparse.Namespace) -> int:
+    # Ctrl-C (SIGINT to the whole foreground group: the children get it too) and SIGTERM stop the service
+    # cleanly with status 0 at any point, also while the processes are still starting.
+    signal.signal(signal.SIGTERM, _interrupt)
+    try:
+        return _serve(args)
+    except KeyboardInterrupt:
+        print("fcsim sitl: stopped", file=sys.stderr)
+        return 0
+
+
+def _serve(args: argparse.Namespace) -> int:
     from fcsim.cli import CommandError
     from fcsim.commands.scenario import check_vehicle
     from fcsim.scenarios import SCENARIOS
@@ -44,24 +59,19 @@ def run(args: argparse.Namespace) -> int:
                             "realtime" if args.realtime else "lockstep", args.speed, args.scenario)
     with tempfile.TemporaryDirectory(prefix="fcsim-sitl-") as tmp:
         instance = Instance(config, Path(tmp))
-        stopping = []
-
-        def on_signal(signum: int, _frame) -> None:
-            stopping.append(signum)
-            raise KeyboardInterrupt
-
-        signal.signal(signal.SIGTERM, on_signal)
         try:
             instance.start()
-        except LaunchError as exc:
-            raise CommandError(str(exc)) from None
-        print(config.port_map(), flush=True)
-        print("Ctrl-C stops both processes.", flush=True)
-        try:
+            print(config.port_map(), flush=True)
+            print("Ctrl-C stops both processes.", flush=True)
             code, message = instance.wait()
-        except KeyboardInterrupt:
+        except LaunchError as exc:
             instance.stop()
-            print("fcsim sitl: stopped", file=sys.stderr)
-            return 0
+            raise CommandError(str(exc)) from None
+        except KeyboardInterrupt:
+            # A second Ctrl-C or a SIGTERM must not cut the stop short (children are SIGKILLed after a grace).
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+            signal.signal(signal.SIGTERM, signal.SIG_IGN)
+            instance.stop()
+            raise
         print(f"fcsim sitl: {message}", file=sys.stderr)
         return code

@@ -6,8 +6,8 @@ If one child exits unexpectedly, the other is stopped and the launcher reports w
 
 from __future__ import annotations
 
-import contextlib
 import ctypes
+import os
 import signal
 import subprocess
 import sys
@@ -50,10 +50,23 @@ class InstanceConfig:
         ])
 
 
-def _die_with_parent() -> None:
-    """In the child before exec: get SIGTERM when the launcher dies."""
-    with contextlib.suppress(OSError):
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+PR_SET_PDEATHSIG = 1
+try:  # resolved here, not in the child: between fork and exec the child only makes the call
+    _prctl = ctypes.CDLL("libc.so.6", use_errno=True).prctl
+except (OSError, AttributeError):
+    _prctl = None
+
+
+def _die_with_parent(parent_pid: int):
+    """preexec_fn of a child: get SIGTERM when the launcher dies (and exit at once if it died already)."""
+
+    def child() -> None:
+        if _prctl is not None:
+            _prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+        if os.getppid() != parent_pid:  # the launcher died before the prctl took effect
+            os._exit(1)
+
+    return child
 
 
 class Instance:
@@ -88,9 +101,10 @@ class Instance:
             phys_cmd += ["--scenario", c.scenario]
         if self.log_out:
             phys_cmd += ["--log-out", str(self.log_out)]
-        self.procs["flight controller"] = subprocess.Popen(fc_cmd, preexec_fn=_die_with_parent,
+        die_with_parent = _die_with_parent(os.getpid())
+        self.procs["flight controller"] = subprocess.Popen(fc_cmd, preexec_fn=die_with_parent,
                                                            stderr=self.stderr, stdin=subprocess.DEVNULL)
-        self.procs["physics"] = subprocess.Popen(phys_cmd, preexec_fn=_die_with_parent, stderr=self.stderr,
+        self.procs["physics"] = subprocess.Popen(phys_cmd, preexec_fn=die_with_parent, stderr=self.stderr,
                                                  stdin=subprocess.DEVNULL)
 
     def wait(self, scenario_done_ok: bool = True) -> tuple[int, str]:
@@ -137,8 +151,8 @@ def run_in_processes(scenario: str, *, controller: str = "lqi", vehicle: str = "
         config = InstanceConfig(instance, vehicle, controller, seed, "lockstep", speed, scenario)
         inst = Instance(config, Path(tmp), log_out=log_path, stderr=stderr)
         started = time.perf_counter()
-        inst.start()
         try:
+            inst.start()
             code, message = inst.wait()
         finally:
             inst.stop()
