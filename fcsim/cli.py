@@ -47,4 +47,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # `python -m fcsim.cli`: run the imported module's main, so that the CommandError the subcommands raise
+    # (from fcsim.cli) is the class caught here, not a second copy defined in __main__.
+    from fcsim.cli import main as cli_main
+
+    sys.exit(cli_main())

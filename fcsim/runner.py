@@ -75,6 +75,7 @@ class ScenarioWorld:
         self._flown = False
         self._disarmed_at: float | None = None
         self.outcome = RunOutcome.COMPLETED
+        self.record = True  # keep the flight log (a service running for days sets this False)
 
     def before_tick(self, t: float) -> None:
         """Apply the timeline's physics-side actions due at sim time t (s), before the sensor frame."""
@@ -93,8 +94,9 @@ class ScenarioWorld:
     def after_tick(self, t: float, act: ActuatorFrame, last: bool) -> bool:
         """Log the tick, decide whether the run ends; if not, advance the physics by one controller period.
         Returns True when the run is over."""
-        _fill_row(self._row, t, self.sim, self.reference, act)
-        self.log.append(self._row)
+        if self.record:
+            _fill_row(self._row, t, self.sim, self.reference, act)
+            self.log.append(self._row)
         self._flown = self._flown or act.flying
         verdict = _verdict(self.sim, act, self.scenario, self._flown)
         if verdict is RunOutcome.LANDED:

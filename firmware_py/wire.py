@@ -1,6 +1,6 @@
 """Binary wire frames between the physics process and the flight controller (over zenoh).
 
-Every payload starts with a 20-byte header, little-endian: magic b"FCSM", version (u16), kind (u16),
+Every payload starts with a 16-byte header, little-endian: magic b"FCSM", version (u16), kind (u16),
 seq (u64), then the body for that kind. A payload of the wrong magic, version, kind or size raises WireError
 with the reason; nothing is half-read.
 

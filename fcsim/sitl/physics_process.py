@@ -47,6 +47,8 @@ class PhysicsProcess:
         airframe = load_airframe(args.vehicle)
         self.scenario = SCENARIOS[args.scenario] if args.scenario else service_scenario()
         self.world = ScenarioWorld(self.scenario, airframe, args.seed, args.controller)
+        # The service runs until stopped: keep no flight log unless one was asked for.
+        self.world.record = bool(args.scenario or args.log_out)
         self.session = instance_session(args.instance, "physics")
         self.put_sensors = publisher(self.session, key(args.instance, "sensors"))
         self.actuators = Inbox(self.session, key(args.instance, "actuators"))

@@ -1,0 +1,558 @@
+"""The SITL service (issue 3): the physics and flight-controller processes over zenoh on loopback, no mocks.
+
+Every test uses its own instance number (20 and up: ports 7647..), so tests never share ports or keys, and
+checks that no process of its instance is left behind (the `instances` fixture also kills and reports any).
+The wire-frame unit tests at the end need no process.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import signal
+import struct
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager, suppress
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+from fcsim import metrics  # noqa: E402
+from fcsim.cli import main as fcsim_main  # noqa: E402
+from fcsim.runner import run_scenario  # noqa: E402
+from fcsim.sitl.launcher import Instance, InstanceConfig, run_in_processes  # noqa: E402
+from firmware_py import wire  # noqa: E402
+from firmware_py.frames import ActuatorFrame, SensorFrame  # noqa: E402
+from firmware_py.transport import Inbox, key, open_session, publisher, zenoh_port  # noqa: E402
+
+REPO = Path(__file__).resolve().parent.parent
+CHILD_MODULES = ("firmware_py.process", "fcsim.sitl.physics_process")
+HEADER = wire._HEADER.size  # bytes
+STARTUP_S = 30.0  # generous: two Python processes importing numpy, scipy, numba on a loaded 2-core machine
+
+
+# --- processes of an instance, from /proc --------------------------------------------------------------------------
+def _processes() -> Iterator[tuple[int, list[str]]]:
+    """(pid, argv) of every live process (zombies have exited: left out)."""
+    for entry in os.scandir("/proc"):
+        if not entry.name.isdigit():
+            continue
+        try:
+            with open(f"/proc/{entry.name}/stat", "rb") as f:
+                stat = f.read()
+            with open(f"/proc/{entry.name}/cmdline", "rb") as f:
+                raw = f.read()
+        except OSError:
+            continue
+        if stat[stat.rindex(b")") + 2 :][:1] in (b"Z", b"X") or not raw:
+            continue
+        yield int(entry.name), [a.decode(errors="replace") for a in raw.split(b"\0") if a]
+
+
+def instance_pids(instance: int) -> dict[int, str]:
+    """pid -> command line of every process of this instance: its two children and any `fcsim sitl` launcher."""
+    found = {}
+    for pid, argv in _processes():
+        if pid == os.getpid() or "--instance" not in argv:
+            continue
+        i = argv.index("--instance")
+        if i + 1 >= len(argv) or argv[i + 1] != str(instance):
+            continue
+        if any(m in argv for m in CHILD_MODULES) or ("fcsim.cli" in argv and "sitl" in argv):
+            found[pid] = " ".join(argv)
+    return found
+
+
+def wait_for(predicate: Callable[[], object], timeout: float, interval: float = 0.01,
+             what: str | Callable[[], str] = "") -> float:
+    """Poll until predicate() is true; return the seconds waited. Fails the test after timeout (saying what)."""
+    start = time.monotonic()
+    while not predicate():
+        if time.monotonic() - start > timeout:
+            pytest.fail(f"timed out after {timeout:g} s waiting for {what() if callable(what) else what}")
+        time.sleep(interval)
+    return time.monotonic() - start
+
+
+def wait_gone(instance: int, timeout: float) -> float:
+    return wait_for(lambda: not instance_pids(instance), timeout, 0.005,
+                    lambda: f"the processes of instance {instance} to end: {instance_pids(instance)}")
+
+
+@pytest.fixture
+def instances():
+    """claim(n) -> n: checks instance n is idle; at teardown kills (by pid) and reports anything it left."""
+    claimed: list[int] = []
+
+    def claim(n: int) -> int:
+        busy = instance_pids(n)
+        assert not busy, f"instance {n} is busy: {busy}"
+        claimed.append(n)
+        return n
+
+    yield claim
+    leftovers = {}
+    for n in claimed:
+        deadline = time.monotonic() + 5.0
+        while instance_pids(n) and time.monotonic() < deadline:
+            time.sleep(0.02)
+        left = instance_pids(n)
+        for pid in left:
+            with suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGKILL)
+        if left:
+            leftovers[n] = left
+    assert not leftovers, f"processes left behind: {leftovers}"
+
+
+def text(path: Path) -> str:
+    return path.read_text(errors="replace") if path.exists() else ""
+
+
+def children_up(errlog: Path) -> bool:
+    """Both processes print their first line once their zenoh session is open."""
+    t = text(errlog)
+    return "[fc] instance" in t and "[physics] instance" in t
+
+
+@contextmanager
+def probe(instance: int):
+    """Our own zenoh session, connected to both processes of the instance (as a third peer would)."""
+    session = open_session([], [f"tcp/127.0.0.1:{zenoh_port(instance, role)}" for role in ("physics", "fc")])
+    try:
+        yield session
+    finally:
+        session.close()
+
+
+def wait_exchanging(instance: int, timeout: float = STARTUP_S) -> None:
+    """Until actuator frames (answers to sensor frames) flow on the instance's keys."""
+    with probe(instance) as session:
+        answers = Inbox(session, key(instance, "actuators"))
+        deadline = time.monotonic() + timeout
+        got = 0
+        while got < 10:
+            assert time.monotonic() < deadline, f"instance {instance}: no lockstep exchange within {timeout:g} s"
+            if answers.get(0.5) is not None:
+                got += 1
+
+
+@contextmanager
+def service(instance: int, errlog: Path, tmp: Path, speed: str = "1"):
+    """An Instance in service mode (no scenario: on the ground until stopped), lockstep, its stderr to errlog."""
+    with open(errlog, "wb") as err:
+        inst = Instance(InstanceConfig(instance, speed=speed, scenario=None), tmp, stderr=err)
+        try:
+            inst.start()
+            wait_for(lambda: children_up(errlog), STARTUP_S, what=f"both processes of instance {instance}")
+            wait_exchanging(instance)
+            yield inst
+        finally:
+            inst.stop()
+
+
+def start_sitl(instance: int, tmp: Path, *extra: str) -> tuple[subprocess.Popen, Path, Path]:
+    """`fcsim sitl --instance N` in its own session (process group), as from a terminal; stdout, stderr to files."""
+    out, err = tmp / f"sitl{instance}.out", tmp / f"sitl{instance}.err"
+    with open(out, "wb") as fo, open(err, "wb") as fe:
+        proc = subprocess.Popen([sys.executable, "-m", "fcsim.cli", "sitl", "--instance", str(instance), *extra],
+                                stdout=fo, stderr=fe, stdin=subprocess.DEVNULL, cwd=REPO, start_new_session=True)
+    return proc, out, err
+
+
+def wait_sitl_up(proc: subprocess.Popen, out: Path, err: Path) -> None:
+    def up() -> bool:
+        assert proc.poll() is None, f"fcsim sitl exited with {proc.returncode}:\n{text(err)}"
+        return "Ctrl-C stops" in text(out) and children_up(err)
+
+    wait_for(up, STARTUP_S, what="fcsim sitl to come up")
+
+
+def physics_sim_time(errlog: Path) -> float:
+    """The sim time the physics process reports at its end ("done: ...; sim time X s")."""
+    m = re.search(r"sim time ([0-9.]+) s in", text(errlog))
+    assert m, f"no end-of-run line from the physics process:\n{text(errlog)}"
+    return float(m.group(1))
+
+
+# --- 1, 2: determinism: through the processes = in-process --------------------------------------------------------
+@pytest.mark.parametrize(("scenario", "seed", "instance"), [("paper-case1", 0, 20), ("paper-case2", 7, 24)])
+def test_lockstep_processes_match_in_process_runner(instances, scenario, seed, instance):
+    instances(instance)
+    ref = run_scenario(scenario, seed=seed)
+    started = time.perf_counter()
+    run = run_in_processes(scenario, seed=seed, instance=instance, speed="max", stderr=subprocess.DEVNULL)
+    wall = time.perf_counter() - started
+    print(f"\n{scenario} seed {seed}: {wall:.1f} s wall through the processes ({run.wall_time_s:.1f} s loop), "
+          f"{ref.wall_time_s:.1f} s in-process; round trip {run.log.metadata['round_trip_ms']}")
+    assert run.outcome is ref.outcome
+    assert run.log.data.shape == ref.log.data.shape
+    assert np.array_equal(run.log.data, ref.log.data), (
+        f"max position difference {np.abs(run.log.data[:, 1:4] - ref.log.data[:, 1:4]).max()} m")
+    assert [(e.time_s, e.text) for e in run.log.events] == [(e.time_s, e.text) for e in ref.log.events]
+    assert metrics.score(run.log).mse3 == metrics.score(ref.log).mse3
+    assert run.log.metadata["rejected_frames"] == 0
+    assert not instance_pids(instance)
+
+
+def test_three_instances_at_once_match_a_solo_run(instances):
+    numbers = [instances(n) for n in (21, 22, 23)]
+    solo = run_scenario("paper-case1")
+    results: dict[int, object] = {}
+
+    def fly(n: int) -> None:
+        try:
+            results[n] = run_in_processes("paper-case1", instance=n, speed="max", stderr=subprocess.DEVNULL)
+        except Exception as exc:  # reported below, in the test's thread
+            results[n] = exc
+
+    started = time.perf_counter()
+    threads = [threading.Thread(target=fly, args=(n,)) for n in numbers]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=180)
+    print(f"\nthree instances of paper-case1 at once: {time.perf_counter() - started:.1f} s wall")
+    for n in numbers:
+        run = results.get(n)
+        assert not isinstance(run, Exception) and run is not None, f"instance {n}: {run!r}"
+        assert np.array_equal(run.log.data, solo.log.data), f"instance {n} differs from the solo run"
+        assert run.outcome is solo.outcome
+        assert not instance_pids(n)
+
+
+# --- 3: process faults ---------------------------------------------------------------------------------------------
+def test_physics_killed_is_detected_by_the_flight_controller_within_200ms(instances, tmp_path):
+    n = instances(25)
+    errlog = tmp_path / "stderr.log"
+    with service(n, errlog, tmp_path) as inst:
+        physics, fc = inst.procs["physics"], inst.procs["flight controller"]
+        os.kill(physics.pid, signal.SIGKILL)
+        killed = time.monotonic()
+        wait_for(lambda: "physics process lost" in text(errlog), 2.0, 0.0005, "the FC to report the loss")
+        latency = time.monotonic() - killed
+        physics.wait(5)
+        assert fc.poll() is None, "the flight controller must keep running (and report) without its physics"
+        reported = re.search(r"physics process lost: no sensor frame for (\d+) ms", text(errlog))
+        assert reported, text(errlog)
+        print(f"\nphysics SIGKILL -> FC report: {latency * 1e3:.1f} ms wall (the FC says: {reported.group(1)} ms "
+              "without a sensor frame)")
+        code, message = inst.wait()
+    assert latency <= 0.2
+    assert code != 0 and "physics" in message and "signal 9" in message
+    assert not instance_pids(n)
+
+
+def test_flight_controller_killed_is_detected_and_named(instances, tmp_path):
+    n = instances(26)
+    errlog = tmp_path / "stderr.log"
+    with service(n, errlog, tmp_path) as inst:
+        physics, fc = inst.procs["physics"], inst.procs["flight controller"]
+        os.kill(fc.pid, signal.SIGKILL)
+        killed = time.monotonic()
+        # The physics process notices by itself (no answer for PEER_TIMEOUT_S) and exits with status 3 ...
+        code = physics.wait(5)
+        noticed = time.monotonic() - killed
+        assert code == 3
+        assert "flight controller lost" in text(errlog)
+        # ... and the launcher names what died and fails.
+        code, message = inst.wait()
+        print(f"\nFC SIGKILL -> physics exits by itself after {noticed:.2f} s; launcher: {message!r}")
+    assert code != 0
+    assert "flight controller" in message and "signal 9" in message
+    assert not instance_pids(n)
+
+
+def test_launcher_names_a_killed_flight_controller_at_once(instances, tmp_path):
+    n = instances(34)
+    errlog = tmp_path / "stderr.log"
+    with service(n, errlog, tmp_path) as inst:
+        os.kill(inst.procs["flight controller"].pid, signal.SIGKILL)
+        killed = time.monotonic()
+        code, message = inst.wait()
+        took = time.monotonic() - killed
+        print(f"\nFC SIGKILL -> launcher done after {took:.2f} s: {message!r}")
+    assert code != 0 and "flight controller" in message
+    # The launcher polls its children: it stopped the physics process (a clean exit on SIGTERM) before that
+    # noticed the silence by itself (PEER_TIMEOUT_S, exit status 3).
+    assert inst.procs["physics"].returncode == 0
+    assert took < 3.0
+    assert not instance_pids(n)
+
+
+@pytest.mark.parametrize(("instance", "signame", "to_group"), [(27, "SIGINT", True), (28, "SIGTERM", False)])
+def test_fcsim_sitl_stops_cleanly_on_ctrl_c_and_sigterm(instances, tmp_path, instance, signame, to_group):
+    n = instances(instance)
+    proc, out, err = start_sitl(n, tmp_path)
+    try:
+        wait_sitl_up(proc, out, err)
+        wait_exchanging(n)
+        children = instance_pids(n)
+        assert len(children) == 3, children  # the launcher and its two processes
+        sent = time.monotonic()
+        if to_group:  # Ctrl-C: the terminal signals the whole foreground process group
+            os.killpg(proc.pid, signal.SIGINT)
+        else:
+            proc.send_signal(getattr(signal, signame))
+        code = proc.wait(10)
+        took = time.monotonic() - sent
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    left = instance_pids(n)
+    print(f"\nfcsim sitl {signame}{' to the group' if to_group else ''}: exit {code} after {took:.2f} s")
+    assert code == 0, text(err)
+    assert not left, f"left behind: {left}"
+    assert took < 5.0
+    assert "Traceback" not in text(err)
+    assert "fcsim sitl: stopped" in text(err)
+    assert "sim time" in text(err) and physics_sim_time(err) > 0  # it was flying in lockstep when stopped
+    port_map = text(out)
+    for role in ("physics", "fc"):
+        assert f"tcp/127.0.0.1:{zenoh_port(n, role)}" in port_map
+    assert key(n, "sensors") in port_map and f"sysid {n + 1}" in port_map
+
+
+def test_fcsim_sitl_ctrl_c_while_starting_exits_0(instances, tmp_path):
+    """Ctrl-C while the launcher is still importing (before its processes are up) is a clean stop too."""
+    n = instances(33)
+    proc, out, err = start_sitl(n, tmp_path)
+    try:
+        # numpy is loaded once the launcher is inside `fcsim sitl` (importing the launcher module).
+        def importing() -> bool:
+            with suppress(OSError), open(f"/proc/{proc.pid}/maps") as f:
+                return "_multiarray_umath" in f.read()
+            return False
+
+        wait_for(importing, STARTUP_S, 0.002, "the launcher to load numpy")
+        os.killpg(proc.pid, signal.SIGINT)
+        code = proc.wait(10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert code == 0, text(err)
+    wait_gone(n, 1.0)
+
+
+def test_sigkill_of_the_launcher_takes_its_processes_down(instances, tmp_path):
+    n = instances(29)
+    proc, out, err = start_sitl(n, tmp_path)
+    try:
+        wait_sitl_up(proc, out, err)
+        wait_exchanging(n)
+        proc.kill()
+        killed = time.monotonic()
+        proc.wait(5)
+        wait_gone(n, 3.0)
+        took = time.monotonic() - killed
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    print(f"\nlauncher SIGKILL -> both processes gone after {took:.3f} s (PR_SET_PDEATHSIG)")
+    assert took <= 3.0
+    # They got SIGTERM and ended cleanly (their end-of-run lines), they were not killed.
+    assert "fc stats:" in text(err) and "[physics] done:" in text(err)
+
+
+# --- 4: a port already in use --------------------------------------------------------------------------------------
+@pytest.mark.parametrize("role", ["physics", "fc"])
+def test_port_in_use_is_a_clear_error_not_a_hang(instances, role):
+    import socket
+
+    n = instances(30)
+    port = zenoh_port(n, role)
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", port))
+        s.listen()
+        started = time.monotonic()
+        proc = subprocess.run([sys.executable, "-m", "fcsim.cli", "sitl", "--instance", str(n)], cwd=REPO,
+                              capture_output=True, text=True, timeout=30, stdin=subprocess.DEVNULL)
+        took = time.monotonic() - started
+        module = "fcsim.sitl.physics_process" if role == "physics" else "firmware_py.process"
+        alone = subprocess.run([sys.executable, "-m", module, "--instance", str(n)], cwd=REPO,
+                               capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL)
+    print(f"\nport {port} ({role}) in use: fcsim sitl exits {proc.returncode} after {took:.2f} s: "
+          f"{proc.stderr.strip()!r}")
+    assert proc.returncode == 2
+    assert f"port {port}" in proc.stderr and "in use" in proc.stderr
+    assert alone.returncode == 2, alone.stderr
+    assert f"port {port}" in alone.stderr and "in use" in alone.stderr
+    assert not instance_pids(n)
+
+
+# --- 5: bad frames -------------------------------------------------------------------------------------------------
+def _sensor_frame(seq: int = 7, position: tuple[float, float, float] = (0.0, 0.0, 0.1)) -> SensorFrame:
+    return SensorFrame(seq, 0.014, np.array(position), np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]),
+                       np.array([0.01, -0.02, 0.03]), np.array([0.0, 0.0, 9.81]), np.array([1.0, 2.0, 3.0, 4.0]))
+
+
+def _actuator_frame(seq: int = 7, thrust: tuple[float, ...] = (1.0, 2.0, 3.0, 4.0)) -> ActuatorFrame:
+    return ActuatorFrame(seq, np.array(thrust, dtype=float), True, True, 3, 2, np.array([0.1, 0.2, 0.97]),
+                         np.array([0.0, 0.3, 0.95]))
+
+
+def _bad_variants(good: bytes, kind: wire.Kind, non_finite: bytes) -> list[tuple[bytes, str]]:
+    """(payload, the reason the receiver must log) for one frame kind."""
+    other = wire.encode_fault(wire.FaultCommand(1, 0.5))
+    body = len(good) - HEADER
+    return [
+        (b"\x00garbage", f"8 bytes is shorter than the {HEADER}-byte header"),
+        (b"XXXX" + good[4:], "bad magic"),
+        (good[:4] + struct.pack("<H", 99) + good[6:], "wire version 99"),
+        (other, f"expected a {kind.name} frame, got kind 3"),
+        (good[:-5], f"body of {body - 5} bytes, expected {body}"),
+        (good + b"\x00", f"body of {body + 1} bytes, expected {body}"),
+        (non_finite, "non-finite"),
+    ]
+
+
+def test_bad_frames_are_rejected_with_a_reason_and_the_processes_keep_running(instances, tmp_path):
+    n = instances(31)
+    errlog = tmp_path / "stderr.log"
+    bad_sensors = _bad_variants(wire.encode_sensors(_sensor_frame()), wire.Kind.SENSORS,
+                                wire.encode_sensors(_sensor_frame(position=(math.nan, 0.0, 0.0))))
+    bad_actuators = _bad_variants(wire.encode_actuators(_actuator_frame(), 0.014), wire.Kind.ACTUATORS,
+                                  wire.encode_actuators(_actuator_frame(thrust=(1.0, math.inf, 1.0, 1.0)), 0.014))
+    bad_faults = [
+        (wire.encode_fault(wire.FaultCommand(7, 0.0)), "FAULT: rotor 7 is not 1..4"),
+        (wire.encode_fault(wire.FaultCommand(2, 1.5)), "FAULT: effectiveness 1.5 is not within [0, 1]"),
+        (wire.encode_fault(wire.FaultCommand(2, math.nan)), "FAULT: effectiveness nan"),
+    ]
+    bad_events = [(wire.encode_event(1.0, "hello") + b"!", "EVENT: text length 5 does not match the 6 bytes")]
+    with service(n, errlog, tmp_path) as inst, probe(n) as session:
+        sensors = Inbox(session, key(n, "sensors"))
+        assert sensors.get(5.0) is not None
+        put = {topic: publisher(session, key(n, topic)) for topic in ("sensors", "actuators", "faults", "events")}
+        time.sleep(1.0)  # our publishers' declarations reach both peers (slow under load)
+        for topic, cases in (("sensors", bad_sensors), ("actuators", bad_actuators), ("faults", bad_faults),
+                             ("events", bad_events)):
+            for payload, _ in cases:
+                put[topic](payload)
+        # (who logs it, the reason in the line)
+        expected = [("[fc] rejected sensor frame: ", why) for _, why in bad_sensors]
+        expected += [("[physics] rejected actuator frame: ", why) for _, why in bad_actuators]
+        expected += [(f"[{who}] rejected fault frame: ", why) for _, why in bad_faults for who in ("fc", "physics")]
+        expected += [("[physics] rejected event frame: ", why) for _, why in bad_events]
+
+        def missing() -> list[tuple[str, str]]:
+            lines = text(errlog).splitlines()
+            return [(who, why) for who, why in expected
+                    if not any(line.startswith(who) and why in line for line in lines)]
+
+        wait_for(lambda: not missing(), 10.0, what=lambda: f"rejections {missing()} in\n{text(errlog)}")
+        # Both still run, still in lockstep: new sensor frames keep coming, in sequence.
+        sensors.drain()
+        seqs = []
+        while len(seqs) < 20:
+            payload = sensors.get(2.0)
+            assert payload is not None, "the lockstep exchange stopped after the bad frames"
+            with suppress(wire.WireError):  # our own bad frames also reach our subscriber
+                seqs.append(wire.decode_sensors(payload).seq)
+        assert all(p.poll() is None for p in inst.procs.values())
+        assert seqs[-1] > seqs[0]
+    log = text(errlog)
+    fc_stats = json.loads(log.split("fc stats:", 1)[1].splitlines()[0])
+    assert fc_stats["rejected_frames"] == len(bad_sensors) + len(bad_faults)
+    physics_rejected = int(re.search(r"(\d+) rejected frames", log).group(1))
+    assert physics_rejected == len(bad_actuators) + len(bad_faults) + len(bad_events)
+    assert "Traceback" not in log
+    assert not instance_pids(n)
+
+
+# --- 6: scenarios through the processes from the command line -----------------------------------------------------
+def test_fcsim_scenario_processes_matches_in_process(instances, tmp_path, capsys):
+    n = instances(32)
+    args = ["scenario", "hover-loss-4", "--json", "--no-plots"]
+    assert fcsim_main([*args, "--out", str(tmp_path / "inproc")]) == 0
+    inproc = json.loads(capsys.readouterr().out)
+    assert fcsim_main([*args, "--processes", "--instance", str(n), "--out", str(tmp_path / "sitl")]) == 0
+    sitl = json.loads(capsys.readouterr().out)
+    assert sitl["runs"][0]["outcome"] == "COMPLETED"
+    assert sitl["runs"][0]["scores"] == inproc["runs"][0]["scores"]
+    assert not instance_pids(n)
+
+
+# --- wire frames (no process) --------------------------------------------------------------------------------------
+def test_wire_sensors_round_trip():
+    assert HEADER == 16  # magic, version, kind, seq (the module docstring says so)
+    frame = _sensor_frame(seq=123456789)
+    back = wire.decode_sensors(wire.encode_sensors(frame))
+    assert back.seq == frame.seq and back.time_s == frame.time_s
+    for name in ("position_m", "velocity_m_s", "attitude", "angular_rate_rad_s", "specific_force_m_s2",
+                 "rotor_speed_rad_s"):
+        assert np.array_equal(getattr(back, name), getattr(frame, name)), name
+
+
+def test_wire_actuators_round_trip():
+    frame = _actuator_frame(seq=2**40)
+    back, t = wire.decode_actuators(wire.encode_actuators(frame, 12.5))
+    assert t == 12.5 and back.seq == frame.seq
+    assert np.array_equal(back.thrust_cmd_n, frame.thrust_cmd_n)
+    assert np.array_equal(back.n_body, frame.n_body) and np.array_equal(back.n_bar, frame.n_bar)
+    assert (back.armed, back.flying, back.mode, back.configuration) == (True, True, 3, 2)
+
+
+def test_wire_fault_and_event_round_trip():
+    for cmd in (wire.FaultCommand(4, 0.0), wire.FaultCommand(1, 0.25, annunciated=False)):
+        assert wire.decode_fault(wire.encode_fault(cmd, seq=3)) == cmd
+    for message in ("", "rotor 4 lost: reduced attitude", "ünïcødé ✈"):
+        assert wire.decode_event(wire.encode_event(3.25, message)) == (3.25, message)
+    long = "x" * (wire.MAX_TEXT + 100)
+    assert wire.decode_event(wire.encode_event(0.0, long)) == (0.0, "x" * wire.MAX_TEXT)
+
+
+@pytest.mark.parametrize("kind", ["sensors", "actuators"])
+def test_wire_rejects_bad_frames_with_the_reason(kind):
+    if kind == "sensors":
+        good = wire.encode_sensors(_sensor_frame())
+        bad = wire.encode_sensors(_sensor_frame(position=(0.0, math.inf, 0.0)))
+        decode, k = wire.decode_sensors, wire.Kind.SENSORS
+    else:
+        good = wire.encode_actuators(_actuator_frame(), 0.0)
+        bad = wire.encode_actuators(_actuator_frame(thrust=(math.nan, 1.0, 1.0, 1.0)), 0.0)
+        decode, k = wire.decode_actuators, wire.Kind.ACTUATORS
+    decode(good)
+    for payload, why in _bad_variants(good, k, bad):
+        with pytest.raises(wire.WireError, match=re.escape(why)):
+            decode(payload)
+    with pytest.raises(wire.WireError, match="kind 99"):
+        decode(good[:6] + struct.pack("<H", 99) + good[8:])
+
+
+def test_wire_rejects_bad_fault_and_event_frames():
+    with pytest.raises(wire.WireError, match="rotor 0 is not 1..4"):
+        wire.decode_fault(wire.encode_fault(wire.FaultCommand(0, 0.0)))
+    for lam in (-0.1, 1.01, math.nan, math.inf):
+        with pytest.raises(wire.WireError, match="effectiveness"):
+            wire.decode_fault(wire.encode_fault(wire.FaultCommand(1, lam)))
+    with pytest.raises(wire.WireError, match="body of"):
+        wire.decode_fault(wire.encode_fault(wire.FaultCommand(1, 0.0))[:-1])
+    event = wire.encode_event(1.0, "hello")
+    with pytest.raises(wire.WireError, match="text length 5 does not match the 4 bytes"):
+        wire.decode_event(event[:-1])
+    with pytest.raises(wire.WireError, match="text length 5 does not match the 6 bytes"):
+        wire.decode_event(event + b"!")
+    with pytest.raises(wire.WireError, match="EVENT: truncated"):
+        wire.decode_event(event[:25])
+    with pytest.raises(wire.WireError, match="expected a EVENT frame"):
+        wire.decode_event(wire.encode_fault(wire.FaultCommand(1, 0.0)))
+    with pytest.raises(wire.WireError, match="wire version 2"):
+        wire.decode_event(event[:4] + struct.pack("<H", 2) + event[6:])
+    n = wire.MAX_TEXT + 1
+    too_long = event[:HEADER] + struct.pack("<dH", 0.0, n) + b"y" * n
+    with pytest.raises(wire.WireError, match="text length"):
+        wire.decode_event(too_long)
