@@ -53,6 +53,7 @@ class FlightControllerProcess:
         self.rejected = 0
         self.duplicates = 0
         self.physics_lost = False
+        self.physics_ended = False  # the physics said the run is over: silence is not a loss
         self.stats: dict[str, float] = {}
         self.work_times: list[float] = []  # lockstep: from a new sensor frame to its answer sent (s)
 
@@ -77,6 +78,10 @@ class FlightControllerProcess:
                 self.fc.report_failure({cmd.rotor})
 
     def _decode(self, payload: bytes) -> SensorFrame | None:
+        if wire.kind_of(payload) is wire.Kind.END:
+            self.physics_ended = True
+            log("the physics process ended the run")
+            return None
         try:
             return wire.decode_sensors(payload)
         except wire.WireError as exc:
@@ -93,12 +98,13 @@ class FlightControllerProcess:
 
     def _check_physics(self, last_frame_wall: float, last_time_s: float) -> None:
         silent = time.monotonic() - last_frame_wall
-        if not self.physics_lost and silent >= PHYSICS_TIMEOUT_S:
+        if not self.physics_lost and not self.physics_ended and silent >= PHYSICS_TIMEOUT_S:
             self.physics_lost = True
             log(f"physics process lost: no sensor frame for {silent * 1e3:.0f} ms (sim time {last_time_s:.3f} s)")
             self._event(last_time_s, "physics process lost: no sensor frames")
 
     def _found_physics(self, time_s: float) -> None:
+        self.physics_ended = False
         if self.physics_lost:
             self.physics_lost = False
             log("physics process back")

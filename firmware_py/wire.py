@@ -8,6 +8,7 @@ with the reason; nothing is half-read.
   ACTUATORS (FC -> physics)  sim time t of the sensor frame answered + thrust commands (N) + status
   FAULT     (anyone -> physics, FC)  rotor (1-4), effectiveness lambda (0 lost .. 1 healthy), annunciate flag
   EVENT     (FC -> anyone)   sim time t (s) + UTF-8 text (variable length, at most MAX_TEXT bytes)
+  END       (physics -> FC, on the sensors key)  no body: the run is over
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ class Kind(IntEnum):
     ACTUATORS = 2
     FAULT = 3
     EVENT = 4
+    END = 5  # physics -> FC on the sensors key: the run is over (not a loss of the physics process)
 
 
 class WireError(ValueError):
@@ -72,6 +74,20 @@ def _body(payload: bytes, kind: Kind, size: int | None) -> tuple[int, memoryview
     if size is not None and len(body) != size:
         raise WireError(f"{kind.name}: body of {len(body)} bytes, expected {size}")
     return seq, body
+
+
+def kind_of(payload: bytes) -> Kind | None:
+    """The kind in a payload's header, or None if the header is not a valid fcsim header."""
+    if len(payload) < _HEADER.size:
+        return None
+    magic, version, kind, _ = _HEADER.unpack_from(payload)
+    if magic != MAGIC or version != VERSION or kind not in Kind._value2member_map_:
+        return None
+    return Kind(kind)
+
+
+def encode_end(seq: int) -> bytes:
+    return _header(Kind.END, seq)
 
 
 def encode_sensors(frame: SensorFrame) -> bytes:

@@ -185,6 +185,7 @@ class PhysicsProcess:
         return 0
 
     def finish(self) -> None:
+        self.put_sensors(wire.encode_end(self.world.sim.steps))
         w = self.world
         loop_s = time.monotonic() - self._started if self._started else float("nan")
         rtt = np.array(self.round_trips[1:]) * 1e3 if len(self.round_trips) > 1 else np.full(1, np.nan)
