@@ -28,7 +28,7 @@ from firmware_py.control.hover import HoverError
 from firmware_py.control.position import PositionController, PositionGains, thrust_vector
 from firmware_py.control.reduced_attitude import build_reduced_attitude_controller
 from firmware_py.frames import ActuatorFrame, SensorFrame
-from firmware_py.supervisor import Configuration, Supervisor
+from firmware_py.supervisor import Configuration, Phase, Supervisor
 
 
 @dataclass(frozen=True)
@@ -84,10 +84,14 @@ class FlightController:
         flight costs no design time: a real-time loop cannot stop for it. In-process runs may skip this."""
         for failed in ((1,), (2,), (3,), (4,), (1, 3), (2, 4)):
             try:
-                build_reduced_attitude_controller(self.airframe, frozenset(failed), self.settings, self.dt,
-                                                  kind=self.settings.reduced_attitude)
+                ctrl = build_reduced_attitude_controller(self.airframe, frozenset(failed), self.settings, self.dt,
+                                                         kind=self.settings.reduced_attitude)
             except HoverError:
                 continue
+            # Run the compiled per-tick code once per phase, so the first tick after a failure loads nothing.
+            hover_force = np.array([0.0, 0.0, self.airframe.weight_n])
+            for phase in (Phase.SPIN_UP, Phase.REDUCED, Phase.REDUCED):
+                ctrl.step(np.eye(3), np.zeros(3), hover_force, phase)
 
     # --- command API ------------------------------------------------------------------------------------
     def arm(self) -> None:
