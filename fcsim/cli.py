@@ -42,6 +42,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         sys.stderr.close()
         return 0
     except KeyboardInterrupt:
+        if args.command == "sitl":  # Ctrl-C is how the service is meant to stop, at any moment
+            print("fcsim sitl: stopped", file=sys.stderr)
+            return 0
         print(f"fcsim {args.command}: interrupted", file=sys.stderr)
         return 130
 

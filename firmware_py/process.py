@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import gc
 import json
-import signal
 import sys
 import time
 
@@ -27,6 +26,7 @@ from firmware_py.airframe import AirframeError, load_airframe
 from firmware_py.flight_controller import ControllerSettings, FlightController
 from firmware_py.frames import SensorFrame
 from firmware_py.script import CommandScript, ScriptError
+from firmware_py.service import serve
 from firmware_py.transport import Inbox, PortInUse, instance_session, key, publisher
 
 PHYSICS_TIMEOUT_S = 0.1
@@ -219,15 +219,12 @@ def main(argv: list[str] | None = None) -> int:
         log(f"error: {exc}")
         return 2
 
-    def on_signal(signum: int, _frame) -> None:
-        proc.stop = True
-
-    signal.signal(signal.SIGTERM, on_signal)
-    signal.signal(signal.SIGINT, on_signal)
-    log(f"instance {args.instance}: {args.mode}, vehicle {args.vehicle}, controller {args.controller}")
-    code = proc.run_lockstep() if args.mode == "lockstep" else proc.run_realtime()
-    proc.finish()
-    return code
+    return serve(
+        proc,
+        args.mode,
+        f"instance {args.instance}: {args.mode}, vehicle {args.vehicle}, controller {args.controller}",
+        log,
+    )
 
 
 if __name__ == "__main__":

@@ -102,10 +102,17 @@ class Instance:
         if self.log_out:
             phys_cmd += ["--log-out", str(self.log_out)]
         die_with_parent = _die_with_parent(os.getpid())
-        self.procs["flight controller"] = subprocess.Popen(fc_cmd, preexec_fn=die_with_parent,
-                                                           stderr=self.stderr, stdin=subprocess.DEVNULL)
-        self.procs["physics"] = subprocess.Popen(phys_cmd, preexec_fn=die_with_parent, stderr=self.stderr,
-                                                 stdin=subprocess.DEVNULL)
+        # Children start with SIGINT blocked (the mask survives exec): a Ctrl-C to the terminal's process group
+        # reaches the launcher alone, which then stops both children in order with SIGTERM. It also keeps a
+        # Ctrl-C from landing in a child between fork and exec. A Ctrl-C meanwhile is delivered right after.
+        old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        try:
+            self.procs["flight controller"] = subprocess.Popen(fc_cmd, preexec_fn=die_with_parent,
+                                                               stderr=self.stderr, stdin=subprocess.DEVNULL)
+            self.procs["physics"] = subprocess.Popen(phys_cmd, preexec_fn=die_with_parent, stderr=self.stderr,
+                                                     stdin=subprocess.DEVNULL)
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
 
     def wait(self, scenario_done_ok: bool = True) -> tuple[int, str]:
         """Block until the instance ends. Returns (exit status, message). In scenario mode a clean exit of the

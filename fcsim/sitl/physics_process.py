@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import signal
 import sys
 import time
 from pathlib import Path
@@ -27,6 +26,7 @@ from fcsim.sitl.pacing import Pacer, parse_speed
 from firmware_py import wire
 from firmware_py.airframe import AirframeError, load_airframe
 from firmware_py.frames import ActuatorFrame
+from firmware_py.service import serve
 from firmware_py.transport import Inbox, PortInUse, instance_session, key, publisher
 
 RESEND_S = 0.02
@@ -241,15 +241,12 @@ def main(argv: list[str] | None = None) -> int:
         log(f"error: {exc}")
         return 2
 
-    def on_signal(signum: int, _frame) -> None:
-        proc.stop = True
-
-    signal.signal(signal.SIGTERM, on_signal)
-    signal.signal(signal.SIGINT, on_signal)
-    log(f"instance {args.instance}: {args.mode}, vehicle {args.vehicle}, scenario {proc.scenario.name}")
-    code = proc.run_lockstep() if args.mode == "lockstep" else proc.run_realtime()
-    proc.finish()
-    return code
+    return serve(
+        proc,
+        args.mode,
+        f"instance {args.instance}: {args.mode}, vehicle {args.vehicle}, scenario {proc.scenario.name}",
+        log,
+    )
 
 
 if __name__ == "__main__":
