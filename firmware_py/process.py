@@ -33,7 +33,9 @@ PHYSICS_TIMEOUT_S = 0.1
 
 
 def log(msg: str) -> None:
-    print(f"[fc] {msg}", file=sys.stderr, flush=True)
+    # One write per line: both processes of an instance may share one stderr.
+    sys.stderr.write(f"[fc] {msg}\n")
+    sys.stderr.flush()
 
 
 class FlightControllerProcess:
@@ -197,7 +199,8 @@ class FlightControllerProcess:
 
     def finish(self) -> None:
         stats = dict(self.stats, rejected_frames=self.rejected, duplicate_frames=self.duplicates)
-        print(f"fc stats: {json.dumps(stats)}", file=sys.stderr, flush=True)
+        sys.stderr.write(f"fc stats: {json.dumps(stats)}\n")
+        sys.stderr.flush()
         self.session.close()
 
 

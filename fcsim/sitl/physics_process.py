@@ -37,7 +37,21 @@ EXIT_PEER_LOST = 3
 
 
 def log(msg: str) -> None:
-    print(f"[physics] {msg}", file=sys.stderr, flush=True)
+    # One write per line: both processes of an instance may share one stderr.
+    sys.stderr.write(f"[physics] {msg}\n")
+    sys.stderr.flush()
+
+
+def _warm_up(airframe) -> None:
+    """Load the compiled physics once before the first frame, so tick 0 -> 1 takes no longer than any other
+    (on a fresh machine numba compiles here, and the flight controller would see a silent physics)."""
+    from fcsim.physics.environment import TYPICAL_NOISE
+    from fcsim.physics.simulator import Simulator
+
+    sim = Simulator(airframe, noise=TYPICAL_NOISE)
+    sim.place_in_hover((0.0, 0.0, 2.0))
+    sim.sensor_frame(0)
+    sim.advance(np.full(4, airframe.weight_n / 4), CONTROL_PERIOD_S)
 
 
 class PhysicsProcess:
@@ -46,6 +60,7 @@ class PhysicsProcess:
         self.instance = args.instance
         airframe = load_airframe(args.vehicle)
         self.scenario = SCENARIOS[args.scenario] if args.scenario else service_scenario()
+        _warm_up(airframe)
         self.world = ScenarioWorld(self.scenario, airframe, args.seed, args.controller)
         # The service runs until stopped: keep no flight log unless one was asked for.
         self.world.record = bool(args.scenario or args.log_out)
