@@ -200,7 +200,10 @@ def test_lockstep_processes_match_in_process_runner(instances, scenario, seed, i
     assert run.log.data.shape == ref.log.data.shape
     assert np.array_equal(run.log.data, ref.log.data), (
         f"max position difference {np.abs(run.log.data[:, 1:4] - ref.log.data[:, 1:4]).max()} m")
-    assert [(e.time_s, e.text) for e in run.log.events] == [(e.time_s, e.text) for e in ref.log.events]
+    # The flight's events match; process-health events (a stall seen on the wall clock, e.g. while a fresh
+    # machine compiles) are about the processes, not the flight, and may come on top.
+    flight_events = [(e.time_s, e.text) for e in run.log.events if not e.text.startswith("physics process")]
+    assert flight_events == [(e.time_s, e.text) for e in ref.log.events]
     assert metrics.score(run.log).mse3 == metrics.score(ref.log).mse3
     assert run.log.metadata["rejected_frames"] == 0
     assert not instance_pids(instance)
