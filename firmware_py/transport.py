@@ -85,6 +85,8 @@ class Inbox:
             return None
 
     def drain(self) -> list[bytes]:
+        if self._queue.empty():  # the common case, without raising queue.Empty
+            return []
         out = []
         while True:
             try:

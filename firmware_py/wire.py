@@ -90,11 +90,13 @@ def encode_end(seq: int) -> bytes:
     return _header(Kind.END, seq)
 
 
+_TIME = struct.Struct("<d")
+
+
 def encode_sensors(frame: SensorFrame) -> bytes:
-    return _header(Kind.SENSORS, frame.seq) + _SENSORS.pack(
-        frame.time_s, *frame.position_m, *frame.velocity_m_s, *frame.attitude, *frame.angular_rate_rad_s,
-        *frame.specific_force_m_s2, *frame.rotor_speed_rad_s,
-    )
+    arrays = np.concatenate((frame.position_m, frame.velocity_m_s, frame.attitude, frame.angular_rate_rad_s,
+                             frame.specific_force_m_s2, frame.rotor_speed_rad_s))
+    return _header(Kind.SENSORS, frame.seq) + _TIME.pack(frame.time_s) + arrays.astype("<f8").tobytes()
 
 
 def decode_sensors(payload: bytes) -> SensorFrame:
@@ -106,10 +108,9 @@ def decode_sensors(payload: bytes) -> SensorFrame:
 
 
 def encode_actuators(frame: ActuatorFrame, time_s: float) -> bytes:
-    return _header(Kind.ACTUATORS, frame.seq) + _ACTUATORS.pack(
-        time_s, *frame.thrust_cmd_n, *frame.n_body, *frame.n_bar, frame.armed, frame.flying, frame.mode,
-        frame.configuration,
-    )
+    doubles = np.concatenate(((time_s,), frame.thrust_cmd_n, frame.n_body, frame.n_bar)).astype("<f8")
+    flags = bytes((bool(frame.armed), bool(frame.flying), frame.mode, frame.configuration))
+    return _header(Kind.ACTUATORS, frame.seq) + doubles.tobytes() + flags
 
 
 def decode_actuators(payload: bytes) -> tuple[ActuatorFrame, float]:

@@ -6,6 +6,7 @@ If one child exits unexpectedly, the other is stopped and the launcher reports w
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import os
 import signal
@@ -37,6 +38,7 @@ class InstanceConfig:
     mode: str = "lockstep"  # or "realtime"
     speed: str = "1"  # lockstep pacing: "1", "N", "max"
     scenario: str | None = None  # None: the service (on the ground, until stopped)
+    pin: bool = True  # lockstep: run both processes on one core (see Instance.start)
 
     def port_map(self) -> str:
         i = self.instance
@@ -102,6 +104,9 @@ class Instance:
         if self.log_out:
             phys_cmd += ["--log-out", str(self.log_out)]
         die_with_parent = _die_with_parent(os.getpid())
+        # In lockstep the two processes take turns and never run at once: on one core the hand-over is a local
+        # wake-up instead of a cross-core one, which on these virtual machines halves the round trip.
+        cpu = self._core() if c.pin and c.mode == "lockstep" else None
         # Children start with SIGINT blocked (the mask survives exec): a Ctrl-C to the terminal's process group
         # reaches the launcher alone, which then stops both children in order with SIGTERM. It also keeps a
         # Ctrl-C from landing in a child between fork and exec. A Ctrl-C meanwhile is delivered right after.
@@ -111,8 +116,20 @@ class Instance:
                                                                stderr=self.stderr, stdin=subprocess.DEVNULL)
             self.procs["physics"] = subprocess.Popen(phys_cmd, preexec_fn=die_with_parent, stderr=self.stderr,
                                                      stdin=subprocess.DEVNULL)
+            if cpu is not None:
+                for proc in self.procs.values():
+                    with contextlib.suppress(OSError):  # the process may already have exited
+                        os.sched_setaffinity(proc.pid, {cpu})
         finally:
             signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
+
+    def _core(self) -> int | None:
+        """The core of this instance's pair: instance N on allowed core N mod count."""
+        try:
+            cores = sorted(os.sched_getaffinity(0))
+        except OSError:
+            return None
+        return cores[self.config.instance % len(cores)] if cores else None
 
     def wait(self, scenario_done_ok: bool = True) -> tuple[int, str]:
         """Block until the instance ends. Returns (exit status, message). In scenario mode a clean exit of the
