@@ -13,6 +13,7 @@ period, integrate at its end with the newest command (held if none came).
 from __future__ import annotations
 
 import argparse
+import gc
 import math
 import sys
 import time
@@ -62,6 +63,7 @@ class PhysicsProcess:
         self.scenario = SCENARIOS[args.scenario] if args.scenario else service_scenario()
         _warm_up(airframe)
         self.world = ScenarioWorld(self.scenario, airframe, args.seed, args.controller)
+        gc.freeze()  # what exists after start-up is never collected: no long collector pauses in the loop
         # The service runs until stopped: keep no flight log unless one was asked for.
         self.world.record = bool(args.scenario or args.log_out)
         self.session = instance_session(args.instance, "physics")
