@@ -26,7 +26,7 @@ from firmware_py.airframe import AirframeError, load_airframe
 from firmware_py.flight_controller import ControllerSettings, FlightController
 from firmware_py.frames import SensorFrame
 from firmware_py.script import CommandScript, ScriptError
-from firmware_py.service import serve
+from firmware_py.service import FrameGate, serve
 from firmware_py.transport import Inbox, PortInUse, instance_session, key, publisher
 
 PHYSICS_TIMEOUT_S = 0.1
@@ -52,7 +52,7 @@ class FlightControllerProcess:
         self.put_actuators = publisher(self.session, key(args.instance, "actuators"))
         self.put_event = publisher(self.session, key(args.instance, "events"))
         self.stop = False
-        self.rejected = 0
+        self.gate = FrameGate(log)
         self.duplicates = 0
         self.physics_lost = False
         self.physics_ended = False  # the physics said the run is over: silence is not a loss
@@ -70,11 +70,8 @@ class FlightControllerProcess:
     def _annunciations(self) -> None:
         """Faults announced on the faults key (the paper's annunciated failures) reach the supervisor."""
         for payload in self.faults.drain():
-            try:
-                cmd = wire.decode_fault(payload)
-            except wire.WireError as exc:
-                self.rejected += 1
-                log(f"rejected fault frame: {exc}")
+            cmd = self.gate.decode(wire.decode_fault, payload, "fault")
+            if cmd is None:
                 continue
             if cmd.annunciated and cmd.effectiveness == 0.0:
                 self.fc.report_failure({cmd.rotor})
@@ -84,12 +81,7 @@ class FlightControllerProcess:
             self.physics_ended = True
             log("the physics process ended the run")
             return None
-        try:
-            return wire.decode_sensors(payload)
-        except wire.WireError as exc:
-            self.rejected += 1
-            log(f"rejected sensor frame: {exc}")
-            return None
+        return self.gate.decode(wire.decode_sensors, payload, "sensor")
 
     def _step(self, frame: SensorFrame) -> bytes:
         self.script.apply_due(self.fc, frame.time_s)
@@ -198,7 +190,7 @@ class FlightControllerProcess:
         return 0
 
     def finish(self) -> None:
-        stats = dict(self.stats, rejected_frames=self.rejected, duplicate_frames=self.duplicates)
+        stats = dict(self.stats, rejected_frames=self.gate.rejected, duplicate_frames=self.duplicates)
         sys.stderr.write(f"fc stats: {json.dumps(stats)}\n")
         sys.stderr.flush()
         self.session.close()

@@ -4,7 +4,27 @@ from __future__ import annotations
 
 import signal
 from collections.abc import Callable
-from typing import Protocol
+from typing import Protocol, TypeVar
+
+from firmware_py import wire
+
+T = TypeVar("T")
+
+
+class FrameGate:
+    """Decodes inbound frames: a bad one is counted and logged with its reason, never raised or half-read."""
+
+    def __init__(self, log: Callable[[str], None]) -> None:
+        self.log = log
+        self.rejected = 0
+
+    def decode(self, decoder: Callable[[bytes], T], payload: bytes, what: str) -> T | None:
+        try:
+            return decoder(payload)
+        except wire.WireError as exc:
+            self.rejected += 1
+            self.log(f"rejected {what} frame: {exc}")
+            return None
 
 
 class ServiceProcess(Protocol):

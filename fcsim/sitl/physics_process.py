@@ -27,7 +27,7 @@ from fcsim.sitl.pacing import Pacer, parse_speed
 from firmware_py import wire
 from firmware_py.airframe import AirframeError, load_airframe
 from firmware_py.frames import ActuatorFrame
-from firmware_py.service import serve
+from firmware_py.service import FrameGate, serve
 from firmware_py.transport import Inbox, PortInUse, instance_session, key, publisher
 
 RESEND_S = 0.02
@@ -71,7 +71,7 @@ class PhysicsProcess:
         self.actuators = Inbox(self.session, key(args.instance, "actuators"))
         self.faults = Inbox(self.session, key(args.instance, "faults"))
         self.events = Inbox(self.session, key(args.instance, "events"))
-        self.rejected = 0
+        self.gate = FrameGate(log)
         self.resends = 0
         self.stop = False
         self._started: float | None = None
@@ -80,24 +80,17 @@ class PhysicsProcess:
     # --- shared per tick ---------------------------------------------------------------------------------
     def _apply_external_faults(self, t: float) -> None:
         for payload in self.faults.drain():
-            try:
-                cmd = wire.decode_fault(payload)
-            except wire.WireError as exc:
-                self.rejected += 1
-                log(f"rejected fault frame: {exc}")
+            cmd = self.gate.decode(wire.decode_fault, payload, "fault")
+            if cmd is None:
                 continue
             self.world.sim.set_effectiveness(cmd.rotor, cmd.effectiveness)
             self.world.log.add_event(t, f"fault: rotor {cmd.rotor} effectiveness {cmd.effectiveness:g}")
 
     def _collect_events(self) -> None:
         for payload in self.events.drain():
-            try:
-                when, text = wire.decode_event(payload)
-            except wire.WireError as exc:
-                self.rejected += 1
-                log(f"rejected event frame: {exc}")
-                continue
-            self.world.log.add_event(when, text)
+            event = self.gate.decode(wire.decode_event, payload, "event")
+            if event is not None:
+                self.world.log.add_event(*event)
 
     # --- lockstep ----------------------------------------------------------------------------------------
     def _await_actuators(self, k: int, sensors: bytes) -> ActuatorFrame | None:
@@ -113,14 +106,9 @@ class PhysicsProcess:
                 self.resends += 1
                 self.put_sensors(sensors)  # re-request: the same frame again
                 continue
-            try:
-                act, _ = wire.decode_actuators(payload)
-            except wire.WireError as exc:
-                self.rejected += 1
-                log(f"rejected actuator frame: {exc}")
-                continue
-            if act.seq == k:
-                return act
+            decoded = self.gate.decode(wire.decode_actuators, payload, "actuator")
+            if decoded is not None and decoded[0].seq == k:
+                return decoded[0]
             # an older (duplicate) answer: ignore it
         return None
 
@@ -186,12 +174,9 @@ class PhysicsProcess:
             if delay > 0:
                 time.sleep(delay)
             for payload in self.actuators.drain():
-                try:
-                    latest, _ = wire.decode_actuators(payload)
-                    last_heard = time.monotonic()
-                except wire.WireError as exc:
-                    self.rejected += 1
-                    log(f"rejected actuator frame: {exc}")
+                decoded = self.gate.decode(wire.decode_actuators, payload, "actuator")
+                if decoded is not None:
+                    latest, last_heard = decoded[0], time.monotonic()
             if time.monotonic() - last_heard > PEER_TIMEOUT_S:
                 log(f"flight controller lost: no actuator frame for {PEER_TIMEOUT_S:g} s at t = {t:.3f} s")
                 return EXIT_PEER_LOST
@@ -220,7 +205,7 @@ class PhysicsProcess:
         w.log.metadata.update(
             loop_wall_s=loop_s,
             outcome=w.outcome.name,
-            rejected_frames=self.rejected,
+            rejected_frames=self.gate.rejected,
             resends=self.resends,
             touchdowns=[t.__dict__ for t in w.sim.touchdowns],
             mode=self.args.mode,
@@ -229,7 +214,8 @@ class PhysicsProcess:
             w.log.save(Path(self.args.log_out))
         log(
             f"done: {w.outcome.value}; sim time {w.sim.time_s:.3f} s in {loop_s:.2f} s wall "
-            f"({w.sim.time_s / loop_s:.1f}x real time); {self.resends} re-requests, {self.rejected} rejected frames"
+            f"({w.sim.time_s / loop_s:.1f}x real time); {self.resends} re-requests, "
+            f"{self.gate.rejected} rejected frames"
         )
         self.session.close()
 
