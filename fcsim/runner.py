@@ -75,6 +75,7 @@ class ScenarioWorld:
         self._flown = False
         self._disarmed_at: float | None = None
         self.outcome = RunOutcome.COMPLETED
+        self._reported: RunOutcome | None = None  # until_stopped: the last verdict logged (each change once)
         self.record = True  # keep the flight log (a service running for days sets this False)
 
     def before_tick(self, t: float) -> None:
@@ -105,6 +106,11 @@ class ScenarioWorld:
             self._disarmed_at = t if self._disarmed_at is None else self._disarmed_at
             if t - self._disarmed_at < self.scenario.settle_s - 1e-9 and not last:
                 verdict = None
+        if verdict is not None and self.scenario.until_stopped and verdict is not RunOutcome.DIVERGED:
+            if verdict is not self._reported:
+                self.log.add_event(t, f"{verdict.name.lower()}: {verdict.value} (the simulation goes on)")
+            self._reported = verdict
+            verdict = None
         if verdict is not None:
             self.outcome = verdict
             return True

@@ -58,6 +58,7 @@ class Scenario:
     scored: bool = False  # scored as in physics.md section 7
     end_when_disarmed: bool = False
     settle_s: float = 1.0  # with end_when_disarmed: keep simulating this long after the disarm (rotors stopped)
+    until_stopped: bool = False  # the service: a crash or a lost vehicle is logged, the simulation goes on
 
 
 def paper_case(case: int) -> Scenario:
@@ -128,7 +129,7 @@ def controller_commands(scenario: Scenario) -> list[TimedCommand]:
 def service_scenario() -> Scenario:
     """The SITL service: on the ground at the origin, no script, until stopped."""
     return Scenario(name="sitl", description="SITL service: on the ground, commanded from outside, until stopped",
-                    duration_s=math.inf, actions=(), start_position=None)
+                    duration_s=math.inf, actions=(), start_position=None, until_stopped=True)
 
 
 def endurance() -> Scenario:

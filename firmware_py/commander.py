@@ -10,6 +10,8 @@ from enum import Enum
 
 import numpy as np
 
+from firmware_py.navigator import Navigator, NavItem, NavKind, return_legs
+
 
 class FlightMode(Enum):
     """What the vehicle is doing (the value is the sentence shown to users)."""
@@ -20,6 +22,9 @@ class FlightMode(Enum):
     HOLD = "holding position"
     GOTO = "flying to a position"
     LAND = "landing"
+    OFFBOARD = "following offboard setpoints"
+    MISSION = "flying the mission"
+    RETURN = "returning to launch"
 
     @property
     def code(self) -> int:
@@ -37,6 +42,18 @@ _MODE_CODES = {mode: i for i, mode in enumerate(_MODES)}
 
 class CommandRefused(Exception):
     """A command that the current state does not allow; the message says why."""
+
+
+class LandedState(Enum):
+    """MAVLink EXTENDED_SYS_STATE landed_state, as the commander sees it."""
+
+    ON_GROUND = 1
+    IN_AIR = 2
+    TAKEOFF = 3
+    LANDING = 4
+
+
+_FLYING = frozenset(("TAKEOFF", "HOLD", "GOTO", "LAND", "OFFBOARD", "MISSION", "RETURN"))
 
 
 @dataclass(frozen=True)
@@ -63,6 +80,12 @@ class Commander:
     velocity_ff: np.ndarray = field(default_factory=lambda: np.zeros(3))
     _landed_since: float | None = None
     messages: list[str] = field(default_factory=list)
+    navigator: Navigator | None = None  # MISSION and RETURN: the items being flown
+    landing: bool = False  # descending to land (LAND, or the last leg of a mission or a return)
+    offboard_position: np.ndarray | None = None  # OFFBOARD setpoint (m, world); None: velocity only
+    offboard_velocity: np.ndarray | None = None  # OFFBOARD velocity setpoint / feed-forward (m/s, world)
+    home: np.ndarray = field(default_factory=lambda: np.zeros(3))  # where the vehicle armed (m, world)
+    return_height_m: float = 2.0  # RETURN flies at least this high above the ground (m)
 
     @property
     def armed(self) -> bool:
@@ -70,12 +93,23 @@ class Commander:
 
     @property
     def flying(self) -> bool:
-        return self.mode in (FlightMode.TAKEOFF, FlightMode.HOLD, FlightMode.GOTO, FlightMode.LAND)
+        return self.mode.name in _FLYING
+
+    @property
+    def landed_state(self) -> LandedState:
+        if not self.flying:
+            return LandedState.ON_GROUND
+        if self.mode is FlightMode.TAKEOFF:
+            return LandedState.TAKEOFF
+        return LandedState.LANDING if self.landing else LandedState.IN_AIR
 
     def _set_mode(self, mode: FlightMode) -> None:
         if mode is not self.mode:
             self.mode = mode
             self.messages.append(f"mode: {mode.value}")
+        self.landing = mode is FlightMode.LAND
+        if mode not in (FlightMode.MISSION, FlightMode.RETURN):
+            self.navigator = None
 
     # --- commands ---------------------------------------------------------------------------------------
     def arm(self, position: np.ndarray) -> None:
@@ -84,6 +118,7 @@ class Commander:
         if position[2] > self.ground_z_m + self.settings.landed_height_m:
             raise CommandRefused("cannot arm: not on the ground")
         self.target = position.copy()
+        self.home = position.copy()
         self._set_mode(FlightMode.IDLE)
 
     def disarm(self, force: bool = False) -> None:
@@ -125,6 +160,56 @@ class Commander:
             raise CommandRefused("cannot land: not flying")
         self._set_mode(FlightMode.LAND)
 
+    def terminate(self) -> None:
+        """Flight termination: rotors stopped at once, wherever the vehicle is."""
+        self.messages.append("flight terminated: rotors stopped")
+        self._set_mode(FlightMode.DISARMED)
+
+    def offboard(self, position: np.ndarray, setpoint: np.ndarray | None, velocity: np.ndarray | None) -> None:
+        """Follow offboard setpoints (position and/or velocity, world frame); from the ground, armed, too."""
+        if not self.armed:
+            raise CommandRefused("cannot enter offboard: disarmed")
+        if setpoint is None and velocity is None:
+            raise CommandRefused("cannot enter offboard: no setpoint received")
+        self.set_offboard_setpoint(setpoint, velocity)
+        self.target = position.copy()
+        self._set_mode(FlightMode.OFFBOARD)
+
+    def set_offboard_setpoint(self, setpoint: np.ndarray | None, velocity: np.ndarray | None) -> None:
+        if setpoint is not None and setpoint[2] < self.ground_z_m:
+            setpoint = np.array([setpoint[0], setpoint[1], self.ground_z_m])  # not below the ground
+        self.offboard_position = None if setpoint is None else np.array(setpoint, dtype=float)
+        self.offboard_velocity = None if velocity is None else np.array(velocity, dtype=float)
+
+    def start_mission(self, items: tuple[NavItem, ...], position: np.ndarray, takeoff_height_m: float,
+                      start: int = 0) -> None:
+        """Fly `items` from index `start`; on the ground (armed) a take-off to the first height comes first."""
+        if not self.armed:
+            raise CommandRefused("cannot start the mission: disarmed")
+        if start >= len(items):
+            raise CommandRefused("cannot start the mission: no mission items left (upload a mission)")
+        if not self.flying:
+            first = next((i.position for i in items[start:] if i.position is not None), None)
+            height = first[2] if first is not None and first[2] > self.ground_z_m + 0.3 else (
+                self.ground_z_m + takeoff_height_m)
+            if items[start].kind is not NavKind.TAKEOFF:
+                items = (*items[:start], NavItem(NavKind.TAKEOFF, (0.0, 0.0, height)), *items[start:])
+        self.target = position.copy()
+        self._set_mode(FlightMode.MISSION)
+        self.navigator = Navigator(items, self.settings.arrival_radius_m, start)
+
+    def return_to_launch(self, position: np.ndarray) -> None:
+        """Climb to return_height_m above the ground (if lower), fly over home, land."""
+        if not self.flying:
+            raise CommandRefused("cannot return: not flying")
+        self.target = position.copy()
+        self._set_mode(FlightMode.RETURN)
+        self.navigator = self._return_navigator(position)
+
+    def _return_navigator(self, position: np.ndarray) -> Navigator:
+        legs = return_legs(position, self.home, self.ground_z_m + self.return_height_m)
+        return Navigator(legs, self.settings.arrival_radius_m)
+
     # --- per tick ---------------------------------------------------------------------------------------
     def update(self, time_s: float, dt: float, position: np.ndarray, velocity: np.ndarray) -> None:
         """Advance the mode machine one tick: arrival, landing descent, landed detection."""
@@ -136,20 +221,47 @@ class Commander:
         elif self.mode is FlightMode.GOTO:
             if np.linalg.norm(position - self.target) < s.arrival_radius_m:
                 self._set_mode(FlightMode.HOLD)
-        elif self.mode is FlightMode.LAND:
-            height = position[2] - self.ground_z_m
-            speed = s.land_slow_speed_m_s if height < s.land_slow_height_m else s.land_speed_m_s
-            # Descend at a steady speed: the position loop tracks a velocity, its z error held at zero.
-            self.target[2] = position[2]
-            self.velocity_ff[2] = -speed
-            low = height < s.landed_height_m
-            # Descent arrested and not climbing either (a vehicle bouncing off the ground has not landed).
-            stopped = abs(velocity[2]) < 0.5 * s.land_slow_speed_m_s
-            if low and stopped:
-                if self._landed_since is None:
-                    self._landed_since = time_s
-                elif time_s - self._landed_since >= s.landed_time_s:
-                    self.messages.append("landed")
-                    self._set_mode(FlightMode.DISARMED)
+        elif self.mode is FlightMode.OFFBOARD:
+            if self.offboard_position is not None:
+                self.target = self.offboard_position.copy()
             else:
-                self._landed_since = None
+                self.target = position.copy()
+            if self.offboard_velocity is not None:
+                self.velocity_ff[:] = self.offboard_velocity
+        elif self.navigator is not None and not self.landing:
+            self._navigate(time_s, position)
+        if self.landing:
+            self._descend(time_s, position, velocity)
+
+    def _navigate(self, time_s: float, position: np.ndarray) -> None:
+        leg = self.navigator.update(time_s, position)
+        if leg.action == "goto":
+            self.target = leg.target
+        elif leg.action == "land":
+            self.target = leg.target
+            self.landing = True
+        elif leg.action == "return":
+            self.navigator = self._return_navigator(position)
+        else:
+            self.messages.append("mission finished")
+            self._set_mode(FlightMode.HOLD)
+            self.target = leg.target
+
+    def _descend(self, time_s: float, position: np.ndarray, velocity: np.ndarray) -> None:
+        s = self.settings
+        height = position[2] - self.ground_z_m
+        speed = s.land_slow_speed_m_s if height < s.land_slow_height_m else s.land_speed_m_s
+        # Descend at a steady speed: the position loop tracks a velocity, its z error held at zero.
+        self.target[2] = position[2]
+        self.velocity_ff[2] = -speed
+        low = height < s.landed_height_m
+        # Descent arrested and not climbing either (a vehicle bouncing off the ground has not landed).
+        stopped = abs(velocity[2]) < 0.5 * s.land_slow_speed_m_s
+        if low and stopped:
+            if self._landed_since is None:
+                self._landed_since = time_s
+            elif time_s - self._landed_since >= s.landed_time_s:
+                self.messages.append("landed")
+                self._set_mode(FlightMode.DISARMED)
+        else:
+            self._landed_since = None

@@ -27,7 +27,9 @@ from firmware_py.control.attitude import (
 from firmware_py.control.hover import HoverError
 from firmware_py.control.position import PositionController, PositionGains, thrust_vector
 from firmware_py.control.reduced_attitude import build_reduced_attitude_controller
+from firmware_py.failure_detector import FailureDetector
 from firmware_py.frames import ActuatorFrame, SensorFrame
+from firmware_py.navigator import NavItem
 from firmware_py.supervisor import Configuration, Phase, Supervisor
 
 
@@ -53,6 +55,8 @@ class ControllerSettings:
     attitude: AttitudeGains = field(default_factory=AttitudeGains)
     commander: CommanderSettings = field(default_factory=CommanderSettings)
     max_failure_tilt_rad: float = math.radians(35.0)
+    detect_failures: bool = True  # find rotor failures from the IMU (firmware_py.failure_detector)
+    detection_min_height_m: float = 0.3  # judge only this far above the ground (contact forces look like faults)
 
 
 class FlightController:
@@ -78,10 +82,13 @@ class FlightController:
         self.n_body = np.array([0.0, 0.0, 1.0])
         self.n_bar = np.array([0.0, 0.0, 1.0])
         self.events: list[tuple[float, str]] = []
+        self.detector = FailureDetector(airframe, self.dt) if s.detect_failures else None
 
     def prepare(self) -> None:
         """Design the reduced-attitude controllers of every survivable failure now (boot time), so a failure in
         flight costs no design time: a real-time loop cannot stop for it. In-process runs may skip this."""
+        if self.detector is not None:
+            self.detector.warm_up()
         for failed in ((1,), (2,), (3,), (4,), (1, 3), (2, 4)):
             try:
                 ctrl = build_reduced_attitude_controller(self.airframe, frozenset(failed), self.settings, self.dt,
@@ -117,6 +124,18 @@ class FlightController:
     def land(self) -> None:
         self.commander.land()
 
+    def terminate(self) -> None:
+        self.commander.terminate()
+
+    def return_to_launch(self) -> None:
+        self.commander.return_to_launch(self.last_position)
+
+    def start_mission(self, items: tuple[NavItem, ...], takeoff_height_m: float, start: int = 0) -> None:
+        self.commander.start_mission(items, self.last_position, takeoff_height_m, start)
+
+    def offboard(self, setpoint: np.ndarray | None, velocity: np.ndarray | None) -> None:
+        self.commander.offboard(self.last_position, setpoint, velocity)
+
     def report_failure(self, rotors: set[int] | frozenset[int]) -> None:
         """A propeller loss is known to the supervisor (annunciated, as the paper assumes)."""
         if self.supervisor.report_failure(frozenset(rotors), self.time_s):
@@ -138,12 +157,16 @@ class FlightController:
         cmdr = self.commander
         cmdr.update(sensor.time_s, self.dt, pos, vel)
         self._drain_messages()
+        if not cmdr.flying and self.detector is not None:
+            self.detector.reset()
         if cmdr.mode is FlightMode.DISARMED:
             return self._output(sensor.seq, np.zeros(4), armed=False)
         if cmdr.mode is FlightMode.IDLE:
             self.position.reset()
             return self._output(sensor.seq, np.full(4, self.airframe.thrust_min_n), armed=True)
 
+        if self.detector is not None:
+            self._detect(sensor)
         R = quat_to_matrix(sensor.attitude)
         accel = self.position.update(pos, vel, cmdr.target, self.dt, velocity_ff=cmdr.velocity_ff)
         force = thrust_vector(accel, self.airframe.mass_kg)
@@ -159,6 +182,16 @@ class FlightController:
             thrust = self.reduced.step(R, sensor.angular_rate_rad_s, force, self.supervisor.phase)
             self.n_body = self.reduced.n_body
         return self._output(sensor.seq, thrust, armed=True)
+
+    def _detect(self, sensor: SensorFrame) -> None:
+        s, sup = self.settings, self.supervisor
+        judging = (sup.configuration is not Configuration.UNCONTROLLABLE
+                   and sensor.position_m[2] > self.commander.ground_z_m + s.detection_min_height_m)
+        found = self.detector.update(sensor.angular_rate_rad_s, sensor.specific_force_m_s2, sup.failed, judging)
+        if found:
+            rotors = ", ".join(map(str, sorted(found)))
+            self.events.append((self.time_s, f"failure detected: rotor {rotors} (IMU wrench residual)"))
+            self.report_failure(found)
 
     def _nominal(self, R: np.ndarray, rate: np.ndarray, force: np.ndarray) -> np.ndarray:
         direction = limit_tilt(force, self.settings.attitude.max_tilt_rad)
@@ -205,5 +238,7 @@ class FlightController:
 
     def _output(self, seq: int, thrust: np.ndarray, armed: bool) -> ActuatorFrame:
         self.last_command = thrust
+        if self.detector is not None:
+            self.detector.command(thrust)
         return ActuatorFrame(seq, thrust, armed, self.commander.flying, self.commander.mode.code,
                              int(self.supervisor.configuration), self.n_body, self.n_bar)

@@ -86,6 +86,17 @@ class Supervisor:
             self.events.append(SupervisorEvent(time_s, f"phase: {Phase.SPIN_UP.value}"))
         return True
 
+    def clear(self, rotors: set[int], time_s: float) -> None:
+        """Rotors repaired (on the ground): healthy again; the configuration follows what is still lost."""
+        fixed = self.failed & rotors
+        if not fixed:
+            return
+        for r in fixed:
+            self.effectiveness[r - 1] = 1.0
+        self.configuration = configuration_for(self.failed)
+        self.phase = Phase.NOMINAL if self.configuration is Configuration.NOMINAL else self.phase
+        self.events.append(SupervisorEvent(time_s, f"rotor {', '.join(map(str, sorted(fixed)))} healthy again"))
+
     def give_up(self, reason: str, time_s: float) -> None:
         """No controller can fly the remaining rotors: stop them (the configuration says why)."""
         self.configuration = Configuration.UNCONTROLLABLE
