@@ -1,7 +1,7 @@
 """The flight-controller process of a SITL instance.
 
     python -m firmware_py.process --instance 0 [--vehicle V] [--controller lqi|mpc] [--script FILE]
-                                  [--mode lockstep|realtime]
+                                  [--mode lockstep|realtime] [--no-mavlink] [--params FILE] ...
 
 Lockstep: each sensor frame is answered with one actuator frame; a repeated frame (the physics re-requesting)
 gets the same answer again without stepping, so a lost reply never advances time twice. The flight logic runs
@@ -9,6 +9,8 @@ on the sensor frames' sim time. If no sensor frame arrives for PHYSICS_TIMEOUT_S
 the physics process is reported (stderr and an event), and again when it comes back.
 Real time: a fixed-rate loop on the monotonic clock steps on the newest sensor frame and counts deadline
 overruns and loop-period jitter; the figures are printed as one JSON line ("fc stats: ...") at exit.
+MAVLink (on unless --no-mavlink): the endpoint runs in its own thread (firmware_py.mavlink.endpoint); the
+loop executes its requests between two ticks and publishes the vehicle state after each.
 """
 
 from __future__ import annotations
@@ -16,8 +18,10 @@ from __future__ import annotations
 import argparse
 import gc
 import json
+import os
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -25,6 +29,13 @@ from firmware_py import wire
 from firmware_py.airframe import AirframeError, load_airframe
 from firmware_py.flight_controller import ControllerSettings, FlightController
 from firmware_py.frames import SensorFrame
+from firmware_py.mavlink.autopilot import Autopilot
+from firmware_py.mavlink.bridge import Bridge
+from firmware_py.mavlink.endpoint import EndpointConfig, MavlinkEndpoint
+from firmware_py.mavlink.geo import DEFAULT_HOME, Home
+from firmware_py.mavlink.link import LinkConfig, LinkError
+from firmware_py.mavlink.mission_nav import nav_items
+from firmware_py.mavlink.params import ParamStore
 from firmware_py.script import CommandScript, ScriptError
 from firmware_py.service import FrameGate, serve
 from firmware_py.transport import Inbox, PortInUse, instance_session, key, publisher
@@ -51,6 +62,11 @@ class FlightControllerProcess:
         self.faults = Inbox(self.session, key(args.instance, "faults"))
         self.put_actuators = publisher(self.session, key(args.instance, "actuators"))
         self.put_event = publisher(self.session, key(args.instance, "events"))
+        self.put_fault = publisher(self.session, key(args.instance, "faults"))
+        self.autopilot: Autopilot | None = None
+        self.endpoint: MavlinkEndpoint | None = None
+        if args.mavlink:
+            self._start_mavlink(args)
         self.stop = False
         self.gate = FrameGate(log)
         self.duplicates = 0
@@ -58,6 +74,36 @@ class FlightControllerProcess:
         self.physics_ended = False  # the physics said the run is over: silence is not a loss
         self.stats: dict[str, float] = {}
         self.work_times: list[float] = []  # lockstep: from a new sensor frame to its answer sent (s)
+
+    def _start_mavlink(self, args: argparse.Namespace) -> None:
+        sysid = args.instance + 1
+        params = ParamStore(args.params, fixed={"MAV_SYS_ID": sysid})
+        warnings = params.load()
+        bridge = Bridge()
+        for text in warnings:
+            log(f"parameters: {text}")
+            bridge.events.put((4, f"Parameters: {text}"))  # MAV_SEVERITY_WARNING
+
+        def send_fault(rotor: int, effectiveness: float, announce: bool) -> None:
+            self.put_fault(wire.encode_fault(wire.FaultCommand(rotor, effectiveness, announce)))
+
+        self.autopilot = ap = Autopilot(self.fc, params, bridge, send_fault)
+        ground_z = self.fc.commander.ground_z_m
+
+        def on_mission(items) -> None:
+            ap.mission_items = nav_items(items, ground_z)
+
+        (gcs_host, gcs_port), (api_host, api_port) = args.gcs_target, args.api_target
+        gcs, api = LinkConfig.px4_defaults(args.instance, args.mavlink_bind, gcs_host=gcs_host, gcs_port=gcs_port,
+                                           api_host=api_host, api_port=api_port)
+        config = EndpointConfig(sysid, (gcs, api), args.home)
+        self.endpoint = MavlinkEndpoint(config, bridge, params, ap.watch, on_mission, log)
+        # The endpoint thread must not hold the interpreter for long while the loop waits for its next tick.
+        sys.setswitchinterval(0.0005)
+        self.endpoint.start()
+        log(f"MAVLink: sysid {sysid}; GCS link {gcs.bind[0]}:{gcs.bind[1]} -> {gcs.target[0]}:{gcs.target[1]}, "
+            f"API link {api.bind[0]}:{api.bind[1]} -> {api.target[0]}:{api.target[1]}; parameters "
+            f"{params.path or '(not saved)'}")
 
     def _event(self, time_s: float, text: str) -> None:
         self.put_event(wire.encode_event(time_s, text))
@@ -86,7 +132,11 @@ class FlightControllerProcess:
     def _step(self, frame: SensorFrame) -> bytes:
         self.script.apply_due(self.fc, frame.time_s)
         self._annunciations()
+        if self.autopilot is not None:
+            self.autopilot.service()
         act = self.fc.step(frame)
+        if self.autopilot is not None:
+            self.autopilot.publish(frame, act)
         self._publish_events()
         return wire.encode_actuators(act, frame.time_s)
 
@@ -191,6 +241,9 @@ class FlightControllerProcess:
 
     def finish(self) -> None:
         stats = dict(self.stats, rejected_frames=self.gate.rejected, duplicate_frames=self.duplicates)
+        if self.endpoint is not None:
+            self.endpoint.stop()
+            stats["mavlink"] = self.endpoint.stats()
         sys.stderr.write(f"fc stats: {json.dumps(stats)}\n")
         sys.stderr.flush()
         self.session.close()
@@ -203,14 +256,54 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--controller", choices=("lqi", "mpc"), default="lqi", help="reduced-attitude controller")
     p.add_argument("--script", help="timed command script (JSON, firmware_py.script)")
     p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
+    m = p.add_argument_group("MAVLink (PX4 SITL ports: GCS link 18570+N -> 14550, API link 14580+N -> 14540+N)")
+    m.add_argument("--mavlink", action=argparse.BooleanOptionalAction, default=True, help="serve MAVLink")
+    m.add_argument("--mavlink-bind", default="127.0.0.1", metavar="HOST",
+                   help="address the MAVLink sockets bind to (0.0.0.0 in a container; default 127.0.0.1)")
+    m.add_argument("--gcs-target", type=_host_port, default=("127.0.0.1", None), metavar="HOST[:PORT]",
+                   help="where the GCS link sends (default 127.0.0.1:14550)")
+    m.add_argument("--api-target", type=_host_port, default=("127.0.0.1", None), metavar="HOST[:PORT]",
+                   help="where the API link sends (default 127.0.0.1:14540+N)")
+    m.add_argument("--params", type=Path, default=None, metavar="FILE",
+                   help="parameter file, kept across restarts (default: the instance's file in the state directory)")
+    m.add_argument("--home", type=_home, default=DEFAULT_HOME, metavar="LAT,LON,ALT",
+                   help="home latitude, longitude (deg) and altitude (m AMSL) (default PX4's 47.397742,8.545594,488)")
     return p
+
+
+def _host_port(text: str) -> tuple[str, int | None]:
+    host, _, port = text.rpartition(":") if ":" in text else (text, "", "")
+    try:
+        number = int(port) if port else None
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: the port is not a number") from None
+    if number is not None and not 0 < number < 65536:
+        raise argparse.ArgumentTypeError(f"{text!r}: port out of range")
+    return host or "127.0.0.1", number
+
+
+def _home(text: str) -> Home:
+    try:
+        lat, lon, alt = (float(v) for v in text.split(","))
+        return Home(lat, lon, alt)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected LAT,LON,ALT ({exc})") from None
+
+
+def default_params_path(instance: int) -> Path:
+    """$FCSIM_STATE_DIR or $XDG_STATE_HOME/fcsim (~/.local/state/fcsim), one file per instance."""
+    base = os.environ.get("FCSIM_STATE_DIR") or os.path.join(
+        os.environ.get("XDG_STATE_HOME") or os.path.expanduser("~/.local/state"), "fcsim")
+    return Path(base) / f"instance-{instance}" / "params.json"
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if args.params is None:
+        args.params = default_params_path(args.instance)
     try:
         proc = FlightControllerProcess(args)
-    except (AirframeError, ScriptError, PortInUse, OSError) as exc:
+    except (AirframeError, ScriptError, PortInUse, LinkError, OSError) as exc:
         log(f"error: {exc}")
         return 2
 

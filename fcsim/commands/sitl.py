@@ -21,7 +21,26 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--instance", type=int, default=0, help="instance N: offsets every port and key; sysid N + 1")
     p.add_argument("--seed", type=int, default=0, help="seed of the sensor noise and gusts")
     p.add_argument("--scenario", help="fly this scenario instead of waiting on the ground")
+    m = p.add_argument_group("MAVLink (PX4 SITL ports; instance N: GCS link 18570+N -> 14550, API 14580+N -> 14540+N)")
+    m.add_argument("--no-mavlink", action="store_true", help="no MAVLink endpoint (zenoh only)")
+    m.add_argument("--mavlink-bind", metavar="HOST", help="address the MAVLink sockets bind to (default 127.0.0.1; "
+                   "0.0.0.0 in a container)")
+    m.add_argument("--gcs-target", metavar="HOST[:PORT]", help="where the GCS link sends (default 127.0.0.1:14550)")
+    m.add_argument("--api-target", metavar="HOST[:PORT]", help="where the API link sends (default 127.0.0.1:14540+N)")
+    m.add_argument("--params", metavar="FILE", help="parameter file kept across restarts (default "
+                   "$FCSIM_STATE_DIR or ~/.local/state/fcsim/instance-N/params.json)")
+    m.add_argument("--home", metavar="LAT,LON,ALT", help="home position (default PX4's 47.397742,8.545594,488)")
     p.set_defaults(run=run)
+
+
+def fc_options(args: argparse.Namespace) -> tuple[str, ...]:
+    """The MAVLink options, as the flight-controller process takes them."""
+    out: list[str] = ["--no-mavlink"] if args.no_mavlink else []
+    for name in ("mavlink_bind", "gcs_target", "api_target", "params", "home"):
+        value = getattr(args, name)
+        if value is not None:
+            out += [f"--{name.replace('_', '-')}", str(value)]
+    return tuple(out)
 
 
 def _interrupt(signum: int, _frame) -> None:
@@ -55,8 +74,15 @@ def _serve(args: argparse.Namespace) -> int:
     check_vehicle(args.vehicle)
     if args.scenario and args.scenario not in SCENARIOS:
         raise CommandError(f"unknown scenario {args.scenario!r}; available: {', '.join(SCENARIOS)}")
+    options = fc_options(args)
+    from firmware_py.process import build_parser
+
+    try:  # the flight controller's own parser checks the values now, not after both processes started
+        build_parser().parse_args(["--instance", str(args.instance), *options])
+    except SystemExit:
+        raise CommandError("bad MAVLink option (see above)") from None
     config = InstanceConfig(args.instance, args.vehicle, args.controller, args.seed,
-                            "realtime" if args.realtime else "lockstep", args.speed, args.scenario)
+                            "realtime" if args.realtime else "lockstep", args.speed, args.scenario, fc_args=options)
     with tempfile.TemporaryDirectory(prefix="fcsim-sitl-") as tmp:
         instance = Instance(config, Path(tmp))
         try:

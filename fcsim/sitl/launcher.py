@@ -39,6 +39,7 @@ class InstanceConfig:
     speed: str = "1"  # lockstep pacing: "1", "N", "max"
     scenario: str | None = None  # None: the service (on the ground, until stopped)
     pin: bool = True  # lockstep: run both processes on one core (see Instance.start)
+    fc_args: tuple[str, ...] = ()  # more flight-controller process options (MAVLink: see firmware_py.process)
 
     def port_map(self) -> str:
         i = self.instance
@@ -48,8 +49,20 @@ class InstanceConfig:
             f"  zenoh    physics tcp/127.0.0.1:{zenoh_port(i, 'physics')}   "
             f"flight controller tcp/127.0.0.1:{zenoh_port(i, 'fc')}",
             "  keys     " + "  ".join(key(i, t) for t in ("sensors", "actuators", "faults", "events")),
-            f"  MAVLink  sysid {i + 1}",
+            self._mavlink_line(),
         ])
+
+    def _mavlink_line(self) -> str:
+        i = self.instance
+        if "--no-mavlink" in self.fc_args:
+            return f"  MAVLink  off (sysid would be {i + 1})"
+        opts = dict(zip(self.fc_args[::2], self.fc_args[1::2], strict=False))
+        bind = opts.get("--mavlink-bind", "127.0.0.1")
+        gcs = opts.get("--gcs-target", "127.0.0.1:14550")
+        api = opts.get("--api-target", f"127.0.0.1:{14540 + i}")
+        return (f"  MAVLink  sysid {i + 1}: GCS link udp {bind}:{18570 + i} -> {gcs}, "
+                f"API link udp {bind}:{14580 + i} -> {api}\n"
+                f"           (QGroundControl listens on 14550; MAVSDK: udpin://0.0.0.0:{api.rsplit(':', 1)[-1]})")
 
 
 PR_SET_PDEATHSIG = 1
@@ -91,7 +104,7 @@ class Instance:
                 raise LaunchError(f"instance {c.instance}: {exc}") from exc
         common = ["--instance", str(c.instance), "--vehicle", c.vehicle, "--controller", c.controller,
                   "--mode", c.mode]
-        fc_cmd = [sys.executable, "-m", "firmware_py.process", *common]
+        fc_cmd = [sys.executable, "-m", "firmware_py.process", *common, *c.fc_args]
         phys_cmd = [sys.executable, "-m", "fcsim.sitl.physics_process", *common, "--seed", str(c.seed),
                     "--speed", c.speed]
         if c.scenario:
@@ -166,13 +179,14 @@ class Instance:
 
 
 def run_in_processes(scenario: str, *, controller: str = "lqi", vehicle: str = "mueller2014", seed: int = 0,
-                     instance: int = 0, speed: str = "max", stderr=None):
+                     instance: int = 0, speed: str = "max", stderr=None, mavlink: bool = False):
     """Fly a scenario through the two SITL processes in lockstep; returns a fcsim.runner.RunResult."""
     from fcsim.runner import RunOutcome, RunResult
 
     with tempfile.TemporaryDirectory(prefix="fcsim-sitl-") as tmp:
         log_path = Path(tmp) / "flight.npz"
-        config = InstanceConfig(instance, vehicle, controller, seed, "lockstep", speed, scenario)
+        config = InstanceConfig(instance, vehicle, controller, seed, "lockstep", speed, scenario,
+                                fc_args=() if mavlink else ("--no-mavlink",))
         inst = Instance(config, Path(tmp), log_out=log_path, stderr=stderr)
         started = time.perf_counter()
         try:

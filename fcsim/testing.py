@@ -1,0 +1,177 @@
+"""Start an fcsim SITL instance for a test, on ports nobody else uses, and stop it afterwards.
+
+As a pytest plugin (the fixture `fcsim_sitl` starts one instance per test, lockstep at --speed 1):
+
+    # conftest.py
+    pytest_plugins = ["fcsim.testing"]
+
+    # test_failure.py
+    from gcs_scripts.client import connect
+
+    def test_holds_after_rotor_loss(fcsim_sitl):
+        with connect(fcsim_sitl.pymavlink_url, sysid=fcsim_sitl.sysid) as v:
+            v.arm(); v.takeoff(2.0); v.wait_height(2.0)
+            v.inject_failure(4)
+            ...
+
+Or directly: `with start_sitl(speed="2") as sitl: ...`. Each instance gets a free instance number (every zenoh and
+MAVLink port it would use is free), its own parameter file in a temporary directory, and a GCS target port of its
+own, so tests never see each other's vehicles and never touch a QGroundControl listening on 14550.
+The instance number is taken from FCSIM_TEST_INSTANCE_BASE (default 40) upwards.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from fcsim.sitl.launcher import _die_with_parent
+from firmware_py.mavlink.link import API_LOCAL_BASE, API_REMOTE_BASE, GCS_LOCAL_BASE
+from firmware_py.transport import zenoh_port
+
+_claimed: set[int] = set()
+_lock = threading.Lock()
+
+
+def _udp_free(port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
+def _tcp_free(port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
+def free_instance(start: int | None = None) -> int:
+    """The first instance number >= start whose ports are all free (and not handed out in this process)."""
+    n = int(os.environ.get("FCSIM_TEST_INSTANCE_BASE", "40")) if start is None else start
+    with _lock:
+        while True:
+            ports_free = (_tcp_free(zenoh_port(n, "physics")) and _tcp_free(zenoh_port(n, "fc"))
+                          and all(_udp_free(p) for p in (GCS_LOCAL_BASE + n, API_LOCAL_BASE + n,
+                                                         API_REMOTE_BASE + n)))
+            if n not in _claimed and ports_free:
+                _claimed.add(n)
+                return n
+            n += 1
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@dataclass
+class RunningSitl:
+    instance: int
+    process: subprocess.Popen
+    params_path: Path
+    gcs_port: int
+    log_path: Path
+    args: tuple[str, ...] = field(default=())
+
+    @property
+    def sysid(self) -> int:
+        return self.instance + 1
+
+    @property
+    def api_port(self) -> int:
+        """The UDP port the vehicle's API link sends to (listen here: 14540 + instance)."""
+        return API_REMOTE_BASE + self.instance
+
+    @property
+    def pymavlink_url(self) -> str:
+        return f"udpin:127.0.0.1:{self.api_port}"
+
+    @property
+    def mavsdk_url(self) -> str:
+        return f"udpin://127.0.0.1:{self.api_port}"
+
+    @property
+    def gcs_url(self) -> str:
+        return f"udpin:127.0.0.1:{self.gcs_port}"
+
+    def output(self) -> str:
+        """Everything the instance wrote to stdout and stderr so far."""
+        return self.log_path.read_text(errors="replace")
+
+    def stop(self, timeout: float = 10.0) -> int:
+        if self.process.poll() is None:
+            self.process.send_signal(signal.SIGTERM)
+            try:
+                self.process.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait()
+        return self.process.returncode
+
+
+@contextlib.contextmanager
+def start_sitl(*, speed: str = "1", controller: str = "lqi", vehicle: str = "mueller2014", seed: int = 0,
+               params_path: Path | None = None, extra: tuple[str, ...] = (), instance: int | None = None,
+               ready_timeout: float = 60.0) -> Iterator[RunningSitl]:
+    """A running `fcsim sitl` (MAVLink on); stopped (SIGTERM) on exit. Raises RuntimeError if it does not come
+    up within ready_timeout s (the message holds its output)."""
+    n = free_instance() if instance is None else instance
+    with tempfile.TemporaryDirectory(prefix=f"fcsim-test-{n}-") as tmp:
+        params = params_path or Path(tmp) / "params.json"
+        gcs_port = free_udp_port()
+        log_path = Path(tmp) / "sitl.log"
+        args = ("--instance", str(n), "--speed", speed, "--controller", controller, "--vehicle", vehicle,
+                "--seed", str(seed), "--params", str(params), "--gcs-target", f"127.0.0.1:{gcs_port}", *extra)
+        with open(log_path, "wb") as out:
+            proc = subprocess.Popen([sys.executable, "-m", "fcsim.cli", "sitl", *args], stdout=out,
+                                    stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                    preexec_fn=_die_with_parent(os.getpid()))
+        sitl = RunningSitl(n, proc, params, gcs_port, log_path, args)
+        try:
+            _wait_ready(sitl, ready_timeout)
+            yield sitl
+        finally:
+            sitl.stop()
+            with _lock:
+                _claimed.discard(n)
+
+
+def _wait_ready(sitl: RunningSitl, timeout: float) -> None:
+    """Until the flight controller says its MAVLink endpoint is up (its log line)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if sitl.process.poll() is not None:
+            raise RuntimeError(f"fcsim sitl exited with {sitl.process.returncode}:\n{sitl.output()[-3000:]}")
+        if "instance " in sitl.output() and "MAVLink: sysid" in sitl.output() and "[physics] instance" in sitl.output():
+            return
+        time.sleep(0.1)
+    raise RuntimeError(f"fcsim sitl did not come up within {timeout:g} s:\n{sitl.output()[-3000:]}")
+
+
+try:  # the pytest fixture, when pytest is there
+    import pytest
+
+    @pytest.fixture
+    def fcsim_sitl() -> Iterator[RunningSitl]:
+        """One fcsim instance (lockstep, --speed 1, LQI) for this test; see the module docstring."""
+        with start_sitl() as sitl:
+            yield sitl
+except ImportError:  # pragma: no cover
+    pass

@@ -1,0 +1,291 @@
+"""The control-loop side of the MAVLink endpoint: executes Requests on the FlightController between ticks,
+runs the failsafes, and publishes the VehicleState telemetry is built from.
+
+Runs in the flight-controller process's main thread, on sim time. Timeouts on what a ground station sends
+(data-link loss, offboard setpoint loss) are measured in wall-clock seconds, because the ground station runs on
+the wall clock whatever --speed says: at --speed 10, COM_DL_LOSS_T = 10 s still means 10 s without a GCS
+heartbeat on the operator's watch (100 s of sim time).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from firmware_py.commander import CommandRefused, FlightMode
+from firmware_py.flight_controller import FlightController
+from firmware_py.frames import ActuatorFrame, SensorFrame
+from firmware_py.mavlink.bridge import Bridge, VehicleState
+from firmware_py.mavlink.link import mavlink
+from firmware_py.mavlink.params import ParamStore
+from firmware_py.mavlink.px4_modes import Px4Mode, reported_mode
+from firmware_py.supervisor import Configuration, configuration_for
+
+S = mavlink  # the MAVLink common dialect: S.MAV_RESULT_ACCEPTED, S.MAVLink_heartbeat_message, ...
+
+SendFault = Callable[[int, float, bool], None]  # (rotor 1-4, effectiveness 0..1, announce to the supervisor)
+
+# NAV_DLL_ACT and COM_OBL_RC_ACT actions fcsim carries out.
+DLL_ACTIONS = {1: "hold", 2: "return", 3: "land", 5: "terminate"}
+OFFBOARD_LOSS_ACTIONS = {0: "hold", 3: "return", 4: "land", 5: "hold", 6: "terminate"}
+
+
+@dataclass
+class LinkWatch:
+    """Wall-clock times the endpoint thread updates (plain float stores, read by the control loop)."""
+
+    last_gcs_heartbeat_wall_s: float | None = None
+    last_setpoint_wall_s: float | None = None
+
+
+class Autopilot:
+    def __init__(self, fc: FlightController, params: ParamStore, bridge: Bridge, send_fault: SendFault) -> None:
+        self.fc = fc
+        self.params = params
+        self.bridge = bridge
+        self.send_fault = send_fault
+        self.watch = LinkWatch()
+        self.selected = Px4Mode.LOITER  # the mode a vehicle on the ground shows (and starts in, if armed)
+        self.mission_items: tuple = ()  # NavItems of the uploaded mission (set by the endpoint thread)
+        self.injected: set[int] = set()  # rotors the physics has been told to stop
+        self._dll_triggered = False
+        self._offboard_lost = False
+
+    # --- between ticks ----------------------------------------------------------------------------------
+    def service(self) -> None:
+        for req in self.bridge.take_requests():
+            if req.verb == "expired":  # the endpoint already answered TEMPORARILY_REJECTED
+                continue
+            try:
+                result, text = getattr(self, f"_do_{req.verb}")(*req.args)
+            except CommandRefused as exc:
+                result, text = S.MAV_RESULT_DENIED, str(exc)
+            if text:
+                self.bridge.events.put((S.MAV_SEVERITY_WARNING if result else S.MAV_SEVERITY_INFO, text))
+            if req.reply is not None:
+                req.reply(result, text)
+        self._failsafes()
+
+    def publish(self, sensor: SensorFrame, act: ActuatorFrame) -> None:
+        fc, c = self.fc, self.fc.commander
+        reason = self.prearm_reason()
+        nav = c.navigator
+        self.bridge.state = VehicleState(
+            sensor=sensor, actuators=act, mode=c.mode, landed_state=c.landed_state,
+            configuration=fc.configuration, phase=fc.supervisor.phase, failed_rotors=fc.supervisor.failed,
+            home=c.home, ground_z_m=c.ground_z_m, target=c.target.copy(),
+            mission_index=nav.index if nav is not None and c.mode is FlightMode.MISSION else -1,
+            prearm_ok=not reason, prearm_reason=reason, thrust_max_n=fc.airframe.thrust_max_n,
+            px4_mode=reported_mode(c.mode, self.selected))
+        if nav is not None and nav.reached:
+            for seq in nav.reached:
+                self.bridge.reached.put(seq)
+            nav.reached.clear()
+        for _, text in fc.events:
+            critical = "lost" in text or "no relaxed hover" in text
+            self.bridge.events.put((S.MAV_SEVERITY_CRITICAL if critical else S.MAV_SEVERITY_INFO, text))
+
+    def prearm_reason(self) -> str:
+        """Why arming would be refused now ("" when it would succeed)."""
+        fc = self.fc
+        if fc.supervisor.failed:
+            rotors = ", ".join(map(str, sorted(fc.supervisor.failed)))
+            return f"rotor {rotors} failed (clear it with INJECT_FAILURE type OK)"
+        if fc.last_position[2] > fc.commander.ground_z_m + fc.commander.settings.landed_height_m:
+            return "not on the ground"
+        return ""
+
+    # --- requests: each returns (MAV_RESULT, text) ------------------------------------------------------
+    def _do_arm(self, force: bool) -> tuple[int, str]:
+        if self.fc.commander.armed:
+            return S.MAV_RESULT_ACCEPTED, ""
+        reason = self.prearm_reason()
+        if reason and not force:
+            return S.MAV_RESULT_DENIED, f"Arming denied: {reason}"
+        self.fc.arm()
+        if self.selected is Px4Mode.TAKEOFF:
+            self.fc.takeoff(self._takeoff_height(math.nan))
+        elif self.selected is Px4Mode.MISSION:
+            self._do_mission_start(0)
+        return S.MAV_RESULT_ACCEPTED, ""
+
+    def _do_disarm(self, force: bool) -> tuple[int, str]:
+        if not self.fc.commander.armed:
+            return S.MAV_RESULT_ACCEPTED, ""
+        if self.fc.commander.flying and not force:
+            return S.MAV_RESULT_DENIED, "Disarming denied: flying (use force, param2 = 21196)"
+        self.fc.disarm(force=True)
+        return S.MAV_RESULT_ACCEPTED, ""
+
+    def _takeoff_height(self, altitude_m: float) -> float:
+        return float(self.params.get("MIS_TAKEOFF_ALT")) if not math.isfinite(altitude_m) else altitude_m
+
+    def _do_takeoff(self, altitude_m: float) -> tuple[int, str]:
+        c = self.fc.commander
+        if not c.armed:
+            return S.MAV_RESULT_DENIED, "Takeoff denied: disarmed (arm first)"
+        if c.flying:
+            return S.MAV_RESULT_DENIED, "Takeoff denied: already flying"
+        height = self._takeoff_height(altitude_m)
+        if not 0.1 <= height <= 100.0:
+            return S.MAV_RESULT_DENIED, f"Takeoff denied: altitude {height:g} m out of range (0.1..100)"
+        self.fc.takeoff(height)
+        return S.MAV_RESULT_ACCEPTED, ""
+
+    def _do_land(self) -> tuple[int, str]:
+        if not self.fc.commander.flying:
+            self.selected = Px4Mode.LAND
+            return S.MAV_RESULT_ACCEPTED, ""
+        self.fc.land()
+        return S.MAV_RESULT_ACCEPTED, ""
+
+    def _do_return(self) -> tuple[int, str]:
+        if not self.fc.commander.flying:
+            return S.MAV_RESULT_DENIED, "Return denied: not flying"
+        self.fc.commander.return_height_m = float(self.params.get("RTL_RETURN_ALT"))
+        self.fc.return_to_launch()
+        return S.MAV_RESULT_ACCEPTED, ""
+
+    def _do_hold(self) -> tuple[int, str]:
+        if self.fc.commander.flying:
+            self.fc.hold()
+        return S.MAV_RESULT_ACCEPTED, ""
+
+    def _do_reposition(self, target: np.ndarray) -> tuple[int, str]:
+        """target: world m; NaN components keep the present setpoint's (DO_REPOSITION's "unchanged")."""
+        c = self.fc.commander
+        if not c.flying or c.landing:
+            return S.MAV_RESULT_DENIED, "Reposition denied: not flying"
+        goal = np.where(np.isfinite(target), target, c.target)
+        goal[2] = max(goal[2], c.ground_z_m + 0.1)
+        self.fc.goto(goal)
+        return S.MAV_RESULT_ACCEPTED, ""
+
+    def _do_set_mode(self, mode: Px4Mode) -> tuple[int, str]:
+        c = self.fc.commander
+        if mode is Px4Mode.OFFBOARD:
+            return self._do_offboard()
+        if not c.flying:
+            if mode is Px4Mode.RTL:
+                return S.MAV_RESULT_DENIED, "Return denied: not flying"
+            if mode is Px4Mode.MISSION and c.armed:
+                return self._do_mission_start(0)
+            if mode is Px4Mode.TAKEOFF and c.armed:
+                self.selected = mode
+                return self._do_takeoff(math.nan)
+            self.selected = mode
+            return S.MAV_RESULT_ACCEPTED, ""
+        self.selected = mode if mode in (Px4Mode.POSCTL, Px4Mode.LOITER) else self.selected
+        if mode in (Px4Mode.POSCTL, Px4Mode.LOITER):
+            return self._do_hold()
+        if mode is Px4Mode.LAND:
+            return self._do_land()
+        if mode is Px4Mode.RTL:
+            return self._do_return()
+        if mode is Px4Mode.MISSION:
+            return self._do_mission_start(-1)
+        if mode is Px4Mode.TAKEOFF:
+            return S.MAV_RESULT_ACCEPTED, ""  # already in the air: nothing to do
+        return S.MAV_RESULT_UNSUPPORTED, f"mode {mode.name} is not supported"
+
+    def _do_mission_start(self, first: int) -> tuple[int, str]:
+        """first: item index to start from (-1: where the mission was, or 0)."""
+        items = self.mission_items
+        if not items:
+            return S.MAV_RESULT_DENIED, "Mission denied: no mission uploaded"
+        nav = self.fc.commander.navigator
+        start = first if first >= 0 else (nav.index if nav is not None and not nav.finished else 0)
+        self.fc.start_mission(items, self._takeoff_height(math.nan), start)
+        self.selected = Px4Mode.MISSION
+        return S.MAV_RESULT_ACCEPTED, ""
+
+    def _do_offboard(self) -> tuple[int, str]:
+        sp = self._offboard_setpoint
+        if sp is None:
+            return S.MAV_RESULT_DENIED, "Offboard denied: no setpoint stream (send setpoints above 2 Hz first)"
+        self.fc.offboard(*sp)
+        self._offboard_lost = False
+        return S.MAV_RESULT_ACCEPTED, ""
+
+    _offboard_setpoint: tuple[np.ndarray | None, np.ndarray | None] | None = None
+
+    def _do_setpoint(self, position: np.ndarray | None, velocity: np.ndarray | None) -> tuple[int, str]:
+        self._offboard_setpoint = (position, velocity)
+        if self.fc.commander.mode is FlightMode.OFFBOARD:
+            self.fc.commander.set_offboard_setpoint(position, velocity)
+        return S.MAV_RESULT_ACCEPTED, ""
+
+    def _do_terminate(self) -> tuple[int, str]:
+        self.fc.terminate()
+        return S.MAV_RESULT_ACCEPTED, "Flight termination: rotors stopped"
+
+    def _do_inject(self, rotors: tuple[int, ...], off: bool) -> tuple[int, str]:
+        """Stop (off) or restore rotors in the physics; see docs in the endpoint module for the rules."""
+        if int(self.params.get("SYS_FAILURE_EN")) == 0:
+            return S.MAV_RESULT_DENIED, "Failure injection denied: SYS_FAILURE_EN is 0"
+        names = ", ".join(map(str, rotors))
+        if not off:
+            for r in rotors:
+                self.send_fault(r, 1.0, False)
+                self.injected.discard(r)
+            if not self.fc.commander.flying:
+                self.fc.supervisor.clear(set(rotors), self.fc.time_s)
+            return S.MAV_RESULT_ACCEPTED, f"Failure cleared: rotor {names} working again"
+        if not self.fc.commander.flying:
+            return S.MAV_RESULT_DENIED, "Failure injection denied: the vehicle is not flying"
+        new = set(rotors) - self.injected
+        if not new:
+            return S.MAV_RESULT_ACCEPTED, f"Failure injection: rotor {names} already off"
+        after = frozenset(self.injected | new | self.fc.supervisor.failed)
+        if configuration_for(after) is Configuration.UNCONTROLLABLE:
+            lost = ", ".join(map(str, sorted(after)))
+            return S.MAV_RESULT_DENIED, f"Failure injection denied: without rotors {lost} no relaxed hover exists"
+        announce = int(self.params.get("FD_ANNOUNCE")) == 1
+        for r in sorted(new):
+            self.send_fault(r, 0.0, announce)
+            self.injected.add(r)
+        how = "announced to the supervisor" if announce else "the supervisor must detect it"
+        return S.MAV_RESULT_ACCEPTED, f"Failure injected: rotor {', '.join(map(str, sorted(new)))} off ({how})"
+
+    # --- failsafes ----------------------------------------------------------------------------------------
+    def _failsafes(self) -> None:
+        now = time.monotonic()
+        c = self.fc.commander
+        beat = self.watch.last_gcs_heartbeat_wall_s
+        action = DLL_ACTIONS.get(int(self.params.get("NAV_DLL_ACT")))
+        if action and beat is not None and c.flying:
+            lost = now - beat > float(self.params.get("COM_DL_LOSS_T"))
+            if lost and not self._dll_triggered:
+                self._dll_triggered = True
+                self._failsafe_action(action, "data link lost")
+            elif not lost:
+                self._dll_triggered = False
+        if c.mode is FlightMode.OFFBOARD:
+            last = self.watch.last_setpoint_wall_s
+            timeout = float(self.params.get("COM_OF_LOSS_T"))
+            if (last is None or now - last > timeout) and not self._offboard_lost:
+                self._offboard_lost = True
+                self._offboard_setpoint = None
+                action = OFFBOARD_LOSS_ACTIONS.get(int(self.params.get("COM_OBL_RC_ACT")), "hold")
+                self._failsafe_action(action, "offboard setpoints lost")
+
+    def _failsafe_action(self, action: str, why: str) -> None:
+        c = self.fc.commander
+        try:
+            if action == "hold":
+                self.fc.hold()
+            elif action == "return":
+                c.return_height_m = float(self.params.get("RTL_RETURN_ALT"))
+                self.fc.return_to_launch()
+            elif action == "land":
+                if not c.landing:
+                    self.fc.land()
+            elif action == "terminate":
+                self.fc.terminate()
+        except CommandRefused:
+            return
+        self.bridge.events.put((S.MAV_SEVERITY_CRITICAL, f"Failsafe: {why}: {action}"))

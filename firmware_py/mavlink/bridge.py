@@ -1,0 +1,89 @@
+"""The hand-over between the control loop (main thread) and the MAVLink endpoint (its own thread).
+
+The endpoint never touches the FlightController. It posts Requests (commands, setpoints) that the control
+loop executes between two ticks, and it reads the newest VehicleState the control loop publishes after each
+tick: a frozen object swapped by one reference assignment, so neither side ever waits on a lock.
+"""
+
+from __future__ import annotations
+
+import queue
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from firmware_py.commander import FlightMode, LandedState
+from firmware_py.frames import ActuatorFrame, SensorFrame
+from firmware_py.mavlink.px4_modes import Px4Mode
+from firmware_py.supervisor import Configuration, Phase
+
+Reply = Callable[[int, str], None]  # (MAV_RESULT, text for STATUSTEXT or "")
+
+
+@dataclass(frozen=True)
+class VehicleState:
+    """What the flight controller knows after one tick (world frame x north, y west, z up; body FLU; SI)."""
+
+    sensor: SensorFrame  # position, velocity, attitude, gyro, accelerometer, rotor speeds; sim time
+    actuators: ActuatorFrame  # rotor thrust commands (N)
+    mode: FlightMode
+    landed_state: LandedState
+    configuration: Configuration
+    phase: Phase
+    failed_rotors: frozenset[int]
+    home: np.ndarray  # (3,) m, world: where the vehicle armed (the origin before that)
+    ground_z_m: float  # centre-of-mass height when standing on the ground
+    target: np.ndarray  # (3,) m, world: the position setpoint being flown
+    mission_index: int  # index of the mission item being flown (-1 when no mission runs)
+    prearm_ok: bool
+    prearm_reason: str
+    thrust_max_n: float
+    px4_mode: Px4Mode  # the mode HEARTBEAT reports
+
+    @property
+    def time_s(self) -> float:
+        return self.sensor.time_s
+
+    @property
+    def armed(self) -> bool:
+        return self.actuators.armed
+
+
+@dataclass
+class Request:
+    """One thing the control loop must do: `verb` names a FlightController action (see commands.py)."""
+
+    verb: str
+    args: tuple = ()
+    reply: Reply | None = None
+    posted_wall_s: float = 0.0
+
+
+@dataclass
+class Bridge:
+    requests: queue.SimpleQueue[Request] = field(default_factory=queue.SimpleQueue)
+    events: queue.SimpleQueue[tuple[int, str]] = field(default_factory=queue.SimpleQueue)  # (severity, text)
+    reached: queue.SimpleQueue[int] = field(default_factory=queue.SimpleQueue)  # mission items reached (seq)
+    state: VehicleState | None = None
+
+    def post(self, request: Request) -> None:
+        self.requests.put(request)
+
+    def take_requests(self) -> list[Request]:
+        return _drain(self.requests)
+
+    def take_events(self) -> list[tuple[int, str]]:
+        return _drain(self.events)
+
+    def take_reached(self) -> list[int]:
+        return _drain(self.reached)
+
+
+def _drain(q: queue.SimpleQueue) -> list:
+    out = []
+    while True:
+        try:
+            out.append(q.get_nowait())
+        except queue.Empty:
+            return out

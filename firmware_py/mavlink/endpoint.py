@@ -1,0 +1,285 @@
+"""The MAVLink endpoint: a thread of the flight-controller process that serves the GCS and API links.
+
+It never touches the FlightController (see bridge.py): it answers parameters, missions, message requests,
+PING and TIMESYNC itself, posts commands and setpoints to the control loop, and streams telemetry from the
+newest VehicleState. HEARTBEAT goes out at 1 Hz of wall time whatever the sim speed; the other streams run on
+sim time (DEFAULT_RATES_HZ; SET_MESSAGE_INTERVAL changes them per link).
+
+Counters (`counts`, printed in the process's stats at exit): datagrams, valid, bad (garbage, bad CRC,
+truncated), other_system (addressed to another sysid), ignored (message ids fcsim does not use),
+bad_setpoint, and per link sent / send_errors.
+"""
+
+from __future__ import annotations
+
+import select
+import struct
+import sys
+import threading
+import time
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from firmware_py.mavlink import telemetry
+from firmware_py.mavlink.autopilot import LinkWatch
+from firmware_py.mavlink.bridge import Bridge, Request, VehicleState
+from firmware_py.mavlink.commands import Command, CommandRouter
+from firmware_py.mavlink.geo import Home
+from firmware_py.mavlink.link import Address, Link, LinkConfig, mavlink
+from firmware_py.mavlink.mission import MissionProtocol
+from firmware_py.mavlink.mission_items import MissionItem
+from firmware_py.mavlink.offboard import SetpointError, SetpointRate, decode_setpoint
+from firmware_py.mavlink.param_protocol import handle_param_message
+from firmware_py.mavlink.params import ParamStore
+
+S = mavlink
+POLL_S = 0.002
+HEARTBEAT_PERIOD_S = 1.0
+STATUSTEXT_CHUNK = 50
+FTP_NAK, FTP_ERROR_UNKNOWN_COMMAND = 129, 7
+CAPABILITIES = (S.MAV_PROTOCOL_CAPABILITY_MISSION_INT | S.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                | S.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+                | S.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+                | S.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT | S.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+                | S.MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION)
+FLIGHT_SW_VERSION = (0 << 24) | (1 << 16) | (0 << 8) | 255  # 0.1.0, release
+ON_REQUEST = ("ACTUATOR_OUTPUT_STATUS", "HIGHRES_IMU")
+
+
+@dataclass(frozen=True)
+class EndpointConfig:
+    sysid: int
+    links: tuple[LinkConfig, ...]
+    home: Home
+
+
+class MavlinkEndpoint:
+    def __init__(self, config: EndpointConfig, bridge: Bridge, params: ParamStore, watch: LinkWatch,
+                 on_mission: Callable[[tuple[MissionItem, ...]], None],
+                 log: Callable[[str], None] = lambda m: sys.stderr.write(m + "\n")) -> None:
+        self.config = config
+        self.bridge = bridge
+        self.params = params
+        self.watch = watch
+        self.log = log
+        self.links = [Link(c, config.sysid) for c in config.links]
+        self.counts: Counter[str] = Counter()
+        self.rates = SetpointRate()
+        self.intervals = {link.config.name: {n: 1.0 / hz for n, hz in telemetry.DEFAULT_RATES_HZ.items()}
+                          for link in self.links}
+        self._due: dict[tuple[str, str], float] = {}
+        self._heartbeat_due = 0.0
+        self._statustext_id = 0
+        self._warned: set[str] = set()
+        self.ctx = telemetry.TelemetryContext(config.home, lambda: len(self.mission.snapshot.items))
+        self.router = CommandRouter(bridge, lambda: config.home, self._ground_z, self._answer_local, self.rates.live)
+        self.mission = MissionProtocol(lambda: config.home, self._send_to_peer, system_id=config.sysid,
+                                       on_mission_changed=lambda snap: on_mission(snap.items))
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="mavlink", daemon=True)
+
+    # --- lifecycle --------------------------------------------------------------------------------------
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=2.0)
+        for link in self.links:
+            link.close()
+
+    def stats(self) -> dict[str, int]:
+        out = dict(self.counts)
+        for link in self.links:
+            for k, v in link.counts.items():
+                out[f"{link.config.name}_{k}"] = v
+        return out
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                self._poll()
+            except Exception as exc:  # the endpoint must outlive any one bad message; the loop goes on
+                self.counts["internal_errors"] += 1
+                if self.counts["internal_errors"] <= 5:
+                    self.log(f"mavlink: internal error (ignored): {exc!r}")
+
+    def _poll(self) -> None:
+        readable, _, _ = select.select(self.links, [], [], POLL_S)
+        for link in readable:
+            for msg, addr in link.receive():
+                self._dispatch(msg, link, addr)
+        self.router.flush()
+        self.mission.tick()
+        self._send_statustexts()
+        state = self.bridge.state
+        now = time.monotonic()
+        if now >= self._heartbeat_due:
+            self._heartbeat_due = now + HEARTBEAT_PERIOD_S
+            for link in self.links:
+                link.send(telemetry.heartbeat(state, self.ctx))
+        if state is not None:
+            self._stream(state)
+
+    # --- incoming -------------------------------------------------------------------------------------------
+    def _dispatch(self, msg: mavlink.MAVLink_message, link: Link, addr: Address) -> None:
+        kind = msg.get_type()
+        target = getattr(msg, "target_system", 0)
+        if target not in (0, self.config.sysid):
+            self.counts["other_system"] += 1
+            return
+        if kind == "HEARTBEAT":
+            if msg.type == S.MAV_TYPE_GCS:
+                self.watch.last_gcs_heartbeat_wall_s = time.monotonic()
+        elif kind in ("COMMAND_LONG", "COMMAND_INT"):
+            if msg.target_component in (0, 1):
+                self.router.handle(msg, link, addr)
+        elif kind.startswith("PARAM_"):
+            if not handle_param_message(msg, self.params, lambda m: link.send(m, addr), self._warn):
+                self.counts["ignored"] += 1
+        elif kind.startswith("MISSION_"):
+            if not self.mission.handle(msg, (link, addr)):
+                self.counts["ignored"] += 1
+        elif kind in ("SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT"):
+            self._setpoint(msg)
+        elif kind == "PING":
+            if msg.target_system == 0:
+                link.send(S.MAVLink_ping_message(msg.time_usec, msg.seq, msg.get_srcSystem(),
+                                                 msg.get_srcComponent()), addr)
+        elif kind == "TIMESYNC":
+            if msg.tc1 == 0:
+                link.send(S.MAVLink_timesync_message(time.monotonic_ns(), msg.ts1), addr)
+        elif kind == "FILE_TRANSFER_PROTOCOL":
+            self._ftp_nak(msg, link, addr)
+        else:
+            if kind == "SET_ATTITUDE_TARGET":
+                self._warn_once(kind, "SET_ATTITUDE_TARGET is not supported: send position or velocity setpoints")
+            self.counts["ignored"] += 1
+
+    def _setpoint(self, msg: mavlink.MAVLink_message) -> None:
+        state = self.bridge.state
+        if state is None:
+            return
+        try:
+            setpoint = decode_setpoint(msg, self.config.home, state.home, state.ground_z_m)
+        except SetpointError as exc:
+            self.counts["bad_setpoint"] += 1
+            self._warn_once(f"setpoint {exc}", f"Offboard setpoint refused: {exc}")
+            return
+        self.rates.mark()
+        self.watch.last_setpoint_wall_s = time.monotonic()
+        self.bridge.post(Request("setpoint", setpoint))
+
+    def _ftp_nak(self, msg: mavlink.MAVLink_message, link: Link, addr: Address) -> None:
+        """No MAVLink FTP here: NAK every request, so clients fall back to the parameter protocol."""
+        payload = bytes(msg.payload)
+        seq, session, opcode = struct.unpack_from("<HBB", payload) if len(payload) >= 4 else (0, 0, 0)
+        reply = struct.pack("<HBBBBBBI", (seq + 1) & 0xFFFF, session, FTP_NAK, 1, opcode, 0, 0, 0)
+        reply += bytes([FTP_ERROR_UNKNOWN_COMMAND])
+        reply = reply.ljust(251, b"\x00")
+        link.send(S.MAVLink_file_transfer_protocol_message(0, msg.get_srcSystem(), msg.get_srcComponent(),
+                                                           list(reply)), addr)
+
+    def _answer_local(self, cmd: Command, link: Link, addr: Address) -> tuple[int, str] | None:
+        c, p = cmd.command, cmd.params
+        state = self.bridge.state
+        if c == S.MAV_CMD_SET_MESSAGE_INTERVAL:
+            name = telemetry.NAMES_BY_ID.get(int(p[0])) if np.isfinite(p[0]) else None
+            if name is None:
+                return S.MAV_RESULT_UNSUPPORTED, ""
+            table = self.intervals[link.config.name]
+            if p[1] == -1:
+                table.pop(name, None)
+            elif p[1] == 0 or not np.isfinite(p[1]):
+                rate = telemetry.DEFAULT_RATES_HZ.get(name)
+                if rate is None:
+                    table.pop(name, None)
+                else:
+                    table[name] = 1.0 / rate
+            elif p[1] > 0:
+                table[name] = max(p[1] * 1e-6, 0.002)
+            else:
+                return S.MAV_RESULT_DENIED, ""
+            self._due.pop((link.config.name, name), None)
+            return S.MAV_RESULT_ACCEPTED, ""
+        if c == S.MAV_CMD_GET_MESSAGE_INTERVAL:
+            name = telemetry.NAMES_BY_ID.get(int(p[0])) if np.isfinite(p[0]) else None
+            interval = self.intervals[link.config.name].get(name) if name else None
+            us = -1 if interval is None else int(interval * 1e6)
+            if int(p[0]) == S.MAVLINK_MSG_ID_HEARTBEAT:
+                us = int(HEARTBEAT_PERIOD_S * 1e6)
+            link.send(S.MAVLink_message_interval_message(int(p[0]) if np.isfinite(p[0]) else 0, us), addr)
+            return S.MAV_RESULT_ACCEPTED, ""
+        if c in (S.MAV_CMD_REQUEST_MESSAGE, S.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, S.MAV_CMD_GET_HOME_POSITION):
+            msg_id = {S.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: S.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+                      S.MAV_CMD_GET_HOME_POSITION: S.MAVLINK_MSG_ID_HOME_POSITION}.get(c)
+            if msg_id is None:
+                msg_id = int(p[0]) if np.isfinite(p[0]) else -1
+            reply = self._requested(msg_id, state)
+            if reply is None:
+                return S.MAV_RESULT_UNSUPPORTED, ""
+            link.send(reply, addr)
+            return S.MAV_RESULT_ACCEPTED, ""
+        return None
+
+    def _requested(self, msg_id: int, state: VehicleState | None) -> mavlink.MAVLink_message | None:
+        if msg_id == S.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            uid = 0x0FC5_0000_0000_0000 | self.config.sysid
+            return S.MAVLink_autopilot_version_message(CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8,
+                                                       [0] * 8, 0, 0, uid, [0] * 18)
+        if msg_id == S.MAVLINK_MSG_ID_HEARTBEAT:
+            return telemetry.heartbeat(state, self.ctx)
+        name = telemetry.NAMES_BY_ID.get(msg_id)
+        if name is None or state is None:
+            return None
+        return telemetry.BUILDERS[name](state, self.ctx)
+
+    # --- outgoing -------------------------------------------------------------------------------------------
+    def _send_to_peer(self, msg: mavlink.MAVLink_message, peer: tuple[Link, Address]) -> None:
+        link, addr = peer
+        link.send(msg, addr)
+
+    def _ground_z(self) -> float:
+        state = self.bridge.state
+        return state.ground_z_m if state is not None else 0.0
+
+    def _stream(self, state: VehicleState) -> None:
+        t = state.time_s
+        for link in self.links:
+            name_of_link = link.config.name
+            for name, interval in self.intervals[name_of_link].items():
+                key = (name_of_link, name)
+                due = self._due.get(key)
+                if due is not None and t < due:
+                    continue
+                self._due[key] = t + interval if due is None or t - due > interval else due + interval
+                link.send(telemetry.BUILDERS[name](state, self.ctx))
+        for seq in self.bridge.take_reached():
+            for link in self.links:
+                link.send(S.MAVLink_mission_item_reached_message(seq))
+
+    def _send_statustexts(self) -> None:
+        for severity, text in self.bridge.take_events():
+            data = text.encode()[:STATUSTEXT_CHUNK * 4]
+            chunks = [data[i:i + STATUSTEXT_CHUNK] for i in range(0, len(data), STATUSTEXT_CHUNK)] or [b""]
+            if len(chunks) > 1:
+                self._statustext_id = self._statustext_id % 65535 + 1
+            ident = self._statustext_id if len(chunks) > 1 else 0
+            for i, chunk in enumerate(chunks):
+                for link in self.links:
+                    link.send(S.MAVLink_statustext_message(severity, chunk, ident, i))
+            if len(chunks) > 1 and len(chunks[-1]) == STATUSTEXT_CHUNK:  # a full last chunk needs an end marker
+                for link in self.links:
+                    link.send(S.MAVLink_statustext_message(severity, b"", ident, len(chunks)))
+
+    def _warn(self, text: str) -> None:
+        self.bridge.events.put((S.MAV_SEVERITY_WARNING, text))
+
+    def _warn_once(self, key: str, text: str) -> None:
+        if key not in self._warned and len(self._warned) < 64:
+            self._warned.add(key)
+            self._warn(text)

@@ -1,0 +1,134 @@
+"""One MAVLink link over UDP: a socket bound to a local port, a default target, and the peers learned from it.
+
+PX4 SITL conventions (instance N): the GCS link is bound to 18570 + N and sends to 14550; the API (offboard)
+link is bound to 14580 + N and sends to 14540 + N. Every link replies to whoever has sent it valid MAVLink
+(at most MAX_PEERS of them, the most recent kept). Parsing is robust: garbage, bad CRCs and truncated frames
+are counted and skipped, never raised.
+"""
+
+from __future__ import annotations
+
+import errno
+import os
+import socket
+import time
+from collections import Counter
+from dataclasses import dataclass
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
+
+GCS_REMOTE_PORT = 14550
+GCS_LOCAL_BASE = 18570
+API_REMOTE_BASE = 14540
+API_LOCAL_BASE = 14580
+MAX_PEERS = 8
+MAX_DATAGRAMS_PER_POLL = 256  # a flood cannot keep the endpoint in one link's receive loop
+AUTOPILOT_COMPONENT = 1
+
+Address = tuple[str, int]
+
+
+class LinkError(OSError):
+    pass
+
+
+@dataclass(frozen=True)
+class LinkConfig:
+    name: str  # "gcs" or "api"
+    bind: Address
+    target: Address
+
+    @classmethod
+    def px4_defaults(cls, instance: int, bind_host: str = "127.0.0.1", gcs_host: str = "127.0.0.1",
+                     api_host: str = "127.0.0.1", gcs_port: int | None = None,
+                     api_port: int | None = None) -> tuple[LinkConfig, LinkConfig]:
+        gcs = cls("gcs", (bind_host, GCS_LOCAL_BASE + instance), (gcs_host, gcs_port or GCS_REMOTE_PORT))
+        api = cls("api", (bind_host, API_LOCAL_BASE + instance), (api_host, api_port or API_REMOTE_BASE + instance))
+        return gcs, api
+
+
+class Link:
+    """A UDP MAVLink 2 link of the autopilot (sysid, compid 1). Not thread-safe: one thread owns it."""
+
+    def __init__(self, config: LinkConfig, sysid: int) -> None:
+        self.config = config
+        self.sysid = sysid
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self.sock.bind(config.bind)
+        except OSError as exc:
+            self.sock.close()
+            if exc.errno == errno.EADDRINUSE:
+                raise LinkError(f"MAVLink {config.name} port {config.bind[1]} is already in use "
+                                f"(another fcsim instance? use --instance)") from exc
+            raise LinkError(f"cannot bind MAVLink {config.name} link to {config.bind}: {exc}") from exc
+        self.sock.setblocking(False)
+        self.mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=AUTOPILOT_COMPONENT)
+        self.mav.robust_parsing = True
+        self.peers: dict[Address, float] = {}  # address -> wall time of its last valid message
+        self.counts: Counter[str] = Counter()
+
+    def fileno(self) -> int:
+        return self.sock.fileno()
+
+    def destinations(self) -> list[Address]:
+        out = [self.config.target]
+        out.extend(a for a in self.peers if a != self.config.target)
+        return out
+
+    def send(self, msg: mavlink.MAVLink_message, to: Address | None = None) -> None:
+        """Send to one address, or to the default target and every peer."""
+        buf = msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) % 256
+        for addr in [to] if to is not None else self.destinations():
+            try:
+                self.sock.sendto(buf, addr)
+                self.counts["sent"] += 1
+            except OSError:  # nobody listening (ICMP refused), or a full buffer: telemetry is best effort
+                self.counts["send_errors"] += 1
+
+    def receive(self) -> list[tuple[mavlink.MAVLink_message, Address]]:
+        """Every valid message waiting on the socket (up to MAX_DATAGRAMS_PER_POLL datagrams)."""
+        out = []
+        for _ in range(MAX_DATAGRAMS_PER_POLL):
+            try:
+                data, addr = self.sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:  # e.g. ECONNREFUSED reported for an earlier send
+                self.counts["socket_errors"] += 1
+                continue
+            self.counts["datagrams"] += 1
+            try:
+                msgs = self.mav.parse_buffer(data) or []
+            except Exception:  # pymavlink raises for some malformed input even when robust
+                self.counts["bad"] += 1
+                self.mav = self._fresh_parser()
+                continue
+            for msg in msgs:
+                if msg.get_type() == "BAD_DATA":
+                    self.counts["bad"] += 1
+                    continue
+                if msg.get_srcSystem() == self.sysid and msg.get_srcComponent() == AUTOPILOT_COMPONENT:
+                    self.counts["own_echo"] += 1  # our own message looped back: ignore
+                    continue
+                self.counts["valid"] += 1
+                self._learn(addr)
+                out.append((msg, addr))
+        return out
+
+    def _fresh_parser(self) -> mavlink.MAVLink:
+        mav = mavlink.MAVLink(None, srcSystem=self.sysid, srcComponent=AUTOPILOT_COMPONENT)
+        mav.robust_parsing = True
+        mav.seq = self.mav.seq
+        return mav
+
+    def _learn(self, addr: Address) -> None:
+        self.peers.pop(addr, None)
+        self.peers[addr] = time.monotonic()
+        while len(self.peers) > MAX_PEERS:
+            self.peers.pop(next(iter(self.peers)))
+
+    def close(self) -> None:
+        self.sock.close()

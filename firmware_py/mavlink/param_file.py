@@ -1,0 +1,69 @@
+"""The parameter file on disk: its JSON format, an atomic durable write, and setting a bad file aside.
+
+Format (UTF-8 JSON): {"format": "fcsim-params", "version": 1, "values": {NAME: value}}. This module knows nothing
+about which names or values are valid; ``params.ParamStore`` checks those.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import tempfile
+import time
+from collections.abc import Mapping
+from pathlib import Path
+
+FILE_FORMAT = "fcsim-params"
+FILE_VERSION = 1
+
+
+def read_values(path: Path) -> tuple[dict[str, object], list[str]]:
+    """The file's {name: raw value} and warnings. A missing file gives ({}, []); an unreadable, unparsable or
+    wrongly shaped one gives ({}, [reason]). Never raises."""
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        return {}, []
+    except OSError as exc:
+        return {}, [f"could not read parameter file {path} ({exc}); using defaults"]
+    try:
+        doc = json.loads(raw.decode("utf-8"))
+    except (ValueError, RecursionError) as exc:  # UnicodeDecodeError and JSONDecodeError are ValueErrors
+        return {}, [f"parameter file {path} is not valid JSON ({exc}); using defaults"]
+    if not (isinstance(doc, dict) and doc.get("format") == FILE_FORMAT and doc.get("version") == FILE_VERSION
+            and isinstance(doc.get("values"), dict)):
+        return {}, [f"parameter file {path} is not a {FILE_FORMAT} version {FILE_VERSION} file; using defaults"]
+    return doc["values"], []
+
+
+def write_values(path: Path, values: Mapping[str, int | float]) -> None:
+    """Replace ``path`` atomically (temp file in the same directory, flush + fsync, os.replace, directory fsync),
+    creating missing directories. Raises OSError; on failure the old file is untouched and no temp file is left."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            json.dump({"format": FILE_FORMAT, "version": FILE_VERSION, "values": dict(values)}, f, indent=2,
+                      allow_nan=False)
+            f.write("\n")
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+    with contextlib.suppress(OSError):  # makes the rename durable where directories can be opened (POSIX)
+        dir_fd = os.open(path.parent, os.O_RDONLY)
+        try:
+            os.fsync(dir_fd)
+        finally:
+            os.close(dir_fd)
+
+
+def move_aside(path: Path) -> Path:
+    """Rename a bad file to ``<path>.corrupt-<UTC time>`` (kept for inspection) and return the new path."""
+    aside = path.with_name(f"{path.name}.corrupt-{time.strftime('%Y%m%dT%H%M%SZ', time.gmtime())}")
+    os.replace(path, aside)
+    return aside

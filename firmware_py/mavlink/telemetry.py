@@ -1,0 +1,308 @@
+"""Telemetry: the messages fcsim streams, built from a VehicleState, and the table of their rates.
+
+Frames at this edge: NED (north, east, down) and body FRD, as MAVLink wants; the local origin is home on the
+ground (z = 0 standing there), the global position is home's latitude/longitude/altitude plus that offset.
+time_boot_ms is sim time. Streams run on sim time, so at --speed N they come N times as often per wall second.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from firmware_py.commander import FlightMode
+from firmware_py.mavlink.bridge import VehicleState
+from firmware_py.mavlink.geo import Home, global_from_world
+from firmware_py.mavlink.link import mavlink
+from firmware_py.mavlink.px4_modes import Px4Mode
+from firmware_py.supervisor import Configuration
+
+S = mavlink  # the MAVLink common dialect: S.MAV_RESULT_ACCEPTED, S.MAVLink_heartbeat_message, ...
+
+# MAV_SYS_STATUS_SENSOR bits fcsim reports (present = enabled; healthy unless a failure clears them).
+SENSORS = (S.MAV_SYS_STATUS_SENSOR_3D_GYRO | S.MAV_SYS_STATUS_SENSOR_3D_ACCEL | S.MAV_SYS_STATUS_SENSOR_3D_MAG
+           | S.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE | S.MAV_SYS_STATUS_SENSOR_GPS
+           | S.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL | S.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+           | S.MAV_SYS_STATUS_SENSOR_YAW_POSITION | S.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+           | S.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | S.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+           | S.MAV_SYS_STATUS_AHRS | S.MAV_SYS_STATUS_SENSOR_BATTERY | S.MAV_SYS_STATUS_PREARM_CHECK)
+LOST_WITH_A_ROTOR = S.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | S.MAV_SYS_STATUS_SENSOR_YAW_POSITION
+
+# Default streams: message name -> rate (Hz of sim time). HEARTBEAT is separate: 1 Hz of wall time, always.
+DEFAULT_RATES_HZ: dict[str, float] = {
+    "SYS_STATUS": 2.0,
+    "ATTITUDE": 50.0,
+    "ATTITUDE_QUATERNION": 50.0,
+    "LOCAL_POSITION_NED": 30.0,
+    "GLOBAL_POSITION_INT": 30.0,
+    "GPS_RAW_INT": 5.0,
+    "HOME_POSITION": 0.5,
+    "EXTENDED_SYS_STATE": 5.0,
+    "BATTERY_STATUS": 1.0,
+    "SERVO_OUTPUT_RAW": 10.0,
+    "ESC_STATUS": 10.0,
+    "SYSTEM_TIME": 1.0,
+    "VFR_HUD": 4.0,
+    "MISSION_CURRENT": 1.0,
+    "POSITION_TARGET_LOCAL_NED": 10.0,
+}
+
+PWM_MIN, PWM_MAX = 1000, 2000
+BATTERY_VOLTAGE_V = 12.6  # SITL battery: full and constant
+
+
+@dataclass
+class TelemetryContext:
+    """What a message builder needs beside the vehicle state."""
+
+    home: Home
+    mission_total: Callable[[], int]
+
+
+def ned(world: np.ndarray) -> tuple[float, float, float]:
+    return float(world[0]), float(-world[1]), float(-world[2])
+
+
+def local_ned(state: VehicleState, world: np.ndarray) -> tuple[float, float, float]:
+    """A world position as local NED about home on the ground (m)."""
+    return float(world[0] - state.home[0]), float(-(world[1] - state.home[1])), float(-(world[2] - state.ground_z_m))
+
+
+def quat_ned_frd(q_world_flu: np.ndarray) -> tuple[float, float, float, float]:
+    """Body FLU -> world (x north, y west, z up) quaternion as body FRD -> NED (conjugation by 180 deg about x)."""
+    w, x, y, z = (float(c) for c in q_world_flu)
+    return w, x, -y, -z
+
+
+def euler(q: tuple[float, float, float, float]) -> tuple[float, float, float]:
+    """Roll, pitch, yaw (rad, ZYX) of a body FRD -> NED quaternion."""
+    w, x, y, z = q
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return roll, pitch, yaw
+
+
+def frd(rate_flu: np.ndarray) -> tuple[float, float, float]:
+    return float(rate_flu[0]), float(-rate_flu[1]), float(-rate_flu[2])
+
+
+def boot_ms(state: VehicleState) -> int:
+    return int(state.time_s * 1e3) & 0xFFFFFFFF
+
+
+def system_status(state: VehicleState) -> int:
+    if state.configuration is Configuration.UNCONTROLLABLE:
+        return S.MAV_STATE_EMERGENCY
+    if state.failed_rotors:
+        return S.MAV_STATE_CRITICAL
+    return S.MAV_STATE_ACTIVE if state.actuators.flying else S.MAV_STATE_STANDBY
+
+
+def heartbeat(state: VehicleState | None, ctx: TelemetryContext) -> S.MAVLink_message:
+    base = S.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    if state is None:  # before the first tick
+        return S.MAVLink_heartbeat_message(S.MAV_TYPE_QUADROTOR, S.MAV_AUTOPILOT_PX4, base,
+                                           Px4Mode.LOITER.custom_mode, S.MAV_STATE_BOOT, 3)
+    mode = state.px4_mode
+    if state.armed:
+        base |= S.MAV_MODE_FLAG_SAFETY_ARMED
+    base |= S.MAV_MODE_FLAG_STABILIZE_ENABLED | S.MAV_MODE_FLAG_GUIDED_ENABLED
+    if mode in (Px4Mode.MISSION, Px4Mode.TAKEOFF, Px4Mode.LOITER, Px4Mode.RTL, Px4Mode.LAND):
+        base |= S.MAV_MODE_FLAG_AUTO_ENABLED
+    return S.MAVLink_heartbeat_message(S.MAV_TYPE_QUADROTOR, S.MAV_AUTOPILOT_PX4, base, mode.custom_mode,
+                                       system_status(state), 3)
+
+
+def sys_status(state: VehicleState, ctx: TelemetryContext) -> S.MAVLink_message:
+    health = SENSORS
+    if state.failed_rotors:
+        health &= ~LOST_WITH_A_ROTOR
+    if not state.prearm_ok:
+        health &= ~S.MAV_SYS_STATUS_PREARM_CHECK
+    return S.MAVLink_sys_status_message(SENSORS, SENSORS, health, 200, int(BATTERY_VOLTAGE_V * 1000), -1, 100,
+                                        0, 0, 0, 0, 0, 0)
+
+
+def attitude(state: VehicleState, ctx: TelemetryContext) -> S.MAVLink_message:
+    roll, pitch, yaw = euler(quat_ned_frd(state.sensor.attitude))
+    p, q, r = frd(state.sensor.angular_rate_rad_s)
+    return S.MAVLink_attitude_message(boot_ms(state), roll, pitch, yaw, p, q, r)
+
+
+def attitude_quaternion(state: VehicleState, ctx: TelemetryContext) -> S.MAVLink_message:
+    q = quat_ned_frd(state.sensor.attitude)
+    p, qq, r = frd(state.sensor.angular_rate_rad_s)
+    return S.MAVLink_attitude_quaternion_message(boot_ms(state), *q, p, qq, r, [0.0, 0.0, 0.0, 0.0])
+
+
+def local_position_ned(state: VehicleState, ctx: TelemetryContext) -> S.MAVLink_message:
+    x, y, z = local_ned(state, state.sensor.position_m)
+    vx, vy, vz = ned(state.sensor.velocity_m_s)
+    return S.MAVLink_local_position_ned_message(boot_ms(state), x, y, z, vx, vy, vz)
+
+
+def _global(state: VehicleState, ctx: TelemetryContext) -> tuple[int, int, int, int]:
+    rel = state.sensor.position_m - np.array([0.0, 0.0, state.ground_z_m])
+    lat, lon, alt = global_from_world(ctx.home, rel)
+    return int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1e3)), int(round(rel[2] * 1e3))
+
+
+def _heading_cdeg(state: VehicleState) -> int:
+    yaw = euler(quat_ned_frd(state.sensor.attitude))[2]
+    return int(round(math.degrees(yaw) % 360.0 * 100)) % 36000
+
+
+def global_position_int(state: VehicleState, ctx: TelemetryContext) -> S.MAVLink_message:
+    lat, lon, alt, rel = _global(state, ctx)
+    vx, vy, vz = ned(state.sensor.velocity_m_s)
+    return S.MAVLink_global_position_int_message(boot_ms(state), lat, lon, alt, rel, int(vx * 100), int(vy * 100),
+                                                 int(vz * 100), _heading_cdeg(state))
+
+
+def gps_raw_int(state: VehicleState, ctx: TelemetryContext) -> S.MAVLink_message:
+    lat, lon, alt, _ = _global(state, ctx)
+    v = state.sensor.velocity_m_s
+    ground_speed = math.hypot(v[0], v[1])
+    cog = int(round(math.degrees(math.atan2(-v[1], v[0])) % 360.0 * 100)) % 36000
+    return S.MAVLink_gps_raw_int_message(int(state.time_s * 1e6), S.GPS_FIX_TYPE_3D_FIX, lat, lon, alt, 80, 120,
+                                         int(ground_speed * 100), cog, 12)
+
+
+def home_position(state: VehicleState, ctx: TelemetryContext) -> S.MAVLink_message:
+    lat, lon, alt = global_from_world(ctx.home, state.home - np.array([0.0, 0.0, state.ground_z_m]))
+    x, y, z = local_ned(state, state.home)
+    return S.MAVLink_home_position_message(int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1e3)),
+                                           x, y, z, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, int(state.time_s * 1e6))
+
+
+def extended_sys_state(state: VehicleState, ctx: TelemetryContext) -> S.MAVLink_message:
+    return S.MAVLink_extended_sys_state_message(S.MAV_VTOL_STATE_UNDEFINED, state.landed_state.value)
+
+
+def battery_status(state: VehicleState, ctx: TelemetryContext) -> S.MAVLink_message:
+    cells = [4200, 4200, 4200] + [65535] * 7
+    return S.MAVLink_battery_status_message(0, S.MAV_BATTERY_FUNCTION_ALL, S.MAV_BATTERY_TYPE_LIPO, 2500, cells,
+                                            -1, -1, -1, 100)
+
+
+def pwm(state: VehicleState) -> list[int]:
+    """Rotor commands as PWM: 1000 stopped .. 2000 at the airframe's thrust limit (linear in thrust)."""
+    out = []
+    for f in state.actuators.thrust_cmd_n:
+        out.append(int(round(PWM_MIN + (PWM_MAX - PWM_MIN) * min(max(float(f) / state.thrust_max_n, 0.0), 1.0))))
+    return out
+
+
+def servo_output_raw(state: VehicleState, ctx: TelemetryContext) -> S.MAVLink_message:
+    p = pwm(state) if state.armed else [PWM_MIN] * 4
+    return S.MAVLink_servo_output_raw_message(int(state.time_s * 1e6) & 0xFFFFFFFF, 0, *p, 0, 0, 0, 0)
+
+
+def actuator_output_status(state: VehicleState, ctx: TelemetryContext) -> S.MAVLink_message:
+    values = [float(f) / state.thrust_max_n for f in state.actuators.thrust_cmd_n] + [0.0] * 28
+    return S.MAVLink_actuator_output_status_message(int(state.time_s * 1e6), 4, values)
+
+
+def esc_status(state: VehicleState, ctx: TelemetryContext) -> S.MAVLink_message:
+    rpm = [0 if (i + 1) in state.failed_rotors else int(w * 60 / (2 * math.pi))
+           for i, w in enumerate(state.sensor.rotor_speed_rad_s)]
+    current = [0.0 if (i + 1) in state.failed_rotors else 1.5 * float(f)
+               for i, f in enumerate(state.actuators.thrust_cmd_n)]
+    return EscStatus(0, int(state.time_s * 1e6), rpm, [BATTERY_VOLTAGE_V] * 4, current)
+
+
+def system_time(state: VehicleState, ctx: TelemetryContext) -> S.MAVLink_message:
+    return S.MAVLink_system_time_message(int(time.time() * 1e6), boot_ms(state))
+
+
+def vfr_hud(state: VehicleState, ctx: TelemetryContext) -> S.MAVLink_message:
+    v = state.sensor.velocity_m_s
+    speed = math.hypot(v[0], v[1])
+    throttle = int(100 * float(np.mean(state.actuators.thrust_cmd_n)) / state.thrust_max_n)
+    height = float(state.sensor.position_m[2] - state.ground_z_m)
+    return S.MAVLink_vfr_hud_message(speed, speed, _heading_cdeg(state) // 100, throttle, height, float(v[2]))
+
+
+def mission_current(state: VehicleState, ctx: TelemetryContext) -> S.MAVLink_message:
+    total = ctx.mission_total()
+    if total == 0:
+        mission_state = S.MISSION_STATE_NO_MISSION
+    elif state.mode is FlightMode.MISSION:
+        mission_state = S.MISSION_STATE_ACTIVE
+    elif state.mission_index >= total:
+        mission_state = S.MISSION_STATE_COMPLETE
+    else:
+        mission_state = S.MISSION_STATE_NOT_STARTED if state.mission_index <= 0 else S.MISSION_STATE_PAUSED
+    seq = max(0, min(state.mission_index, total))
+    mode = 1 if state.mode is FlightMode.MISSION else 0
+    return S.MAVLink_mission_current_message(seq, total, mission_state, mode)
+
+
+def position_target_local_ned(state: VehicleState, ctx: TelemetryContext) -> S.MAVLink_message:
+    x, y, z = local_ned(state, state.target)
+    return S.MAVLink_position_target_local_ned_message(boot_ms(state), S.MAV_FRAME_LOCAL_NED, 0x0DF8, x, y, z,
+                                                       0, 0, 0, 0, 0, 0, 0, 0)
+
+
+def highres_imu(state: VehicleState, ctx: TelemetryContext) -> S.MAVLink_message:
+    ax, ay, az = frd(state.sensor.specific_force_m_s2)
+    p, q, r = frd(state.sensor.angular_rate_rad_s)
+    # The accelerometer reads specific force; MAVLink's convention is the same (about -g on z at rest, FRD).
+    return S.MAVLink_highres_imu_message(int(state.time_s * 1e6), -ax, -ay, -az, p, q, r, 0.2, 0.0, 0.4,
+                                         1013.25, 0.0, 0.0, 25.0, 0x1FFF, 0)
+
+
+BUILDERS: dict[str, Callable[[VehicleState, TelemetryContext], S.MAVLink_message]] = {
+    "SYS_STATUS": sys_status,
+    "ATTITUDE": attitude,
+    "ATTITUDE_QUATERNION": attitude_quaternion,
+    "LOCAL_POSITION_NED": local_position_ned,
+    "GLOBAL_POSITION_INT": global_position_int,
+    "GPS_RAW_INT": gps_raw_int,
+    "HOME_POSITION": home_position,
+    "EXTENDED_SYS_STATE": extended_sys_state,
+    "BATTERY_STATUS": battery_status,
+    "SERVO_OUTPUT_RAW": servo_output_raw,
+    "ACTUATOR_OUTPUT_STATUS": actuator_output_status,
+    "ESC_STATUS": esc_status,
+    "SYSTEM_TIME": system_time,
+    "VFR_HUD": vfr_hud,
+    "MISSION_CURRENT": mission_current,
+    "POSITION_TARGET_LOCAL_NED": position_target_local_ned,
+    "HIGHRES_IMU": highres_imu,
+}
+
+
+class EscStatus(S.MAVLink_message):
+    """ESC_STATUS (291): pymavlink 2.4.50's common dialect predates it, so it is defined here from common.xml
+    (fields in wire order: time_usec uint64, rpm int32[4], voltage float[4], current float[4], index uint8)."""
+
+    id = 291
+    msgname = "ESC_STATUS"
+    fieldnames = ["index", "time_usec", "rpm", "voltage", "current"]
+    ordered_fieldnames = ["time_usec", "rpm", "voltage", "current", "index"]
+    crc_extra = 10
+    unpacker = struct.Struct("<Q4i4f4fB")
+
+    def __init__(self, index: int, time_usec: int, rpm: list[int], voltage: list[float], current: list[float]):
+        S.MAVLink_message.__init__(self, EscStatus.id, EscStatus.msgname)
+        self._fieldnames = EscStatus.fieldnames
+        self._instance_field = None
+        self._instance_offset = -1
+        self.index, self.time_usec, self.rpm, self.voltage, self.current = index, time_usec, rpm, voltage, current
+
+    def pack(self, mav, force_mavlink1: bool = False) -> bytes:
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.time_usec, *self.rpm, *self.voltage,
+                                                                   *self.current, self.index),
+                          force_mavlink1=force_mavlink1)
+
+
+MESSAGE_IDS: dict[str, int] = {name: getattr(S, f"MAVLINK_MSG_ID_{name}", 0) for name in BUILDERS}
+MESSAGE_IDS["ESC_STATUS"] = EscStatus.id
+NAMES_BY_ID: dict[int, str] = {v: k for k, v in MESSAGE_IDS.items()}
