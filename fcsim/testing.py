@@ -17,7 +17,9 @@ As a pytest plugin (the fixture `fcsim_sitl` starts one instance per test, locks
 Or directly: `with start_sitl(speed="2") as sitl: ...`. Each instance gets a free instance number (every zenoh and
 MAVLink port it would use is free), its own parameter file in a temporary directory, and a GCS target port of its
 own, so tests never see each other's vehicles and never touch a QGroundControl listening on 14550.
-The instance number is taken from FCSIM_TEST_INSTANCE_BASE (default 40) upwards.
+The instance number is taken from FCSIM_TEST_INSTANCE_BASE (default 11) upwards, and stays below 40: PX4's port
+scheme repeats itself after 40 instances (the API port 14540 + N is instance N - 40's local port 14580 + N - 40,
+and instance 10's API port is the GCS port 14550), so numbers within 11..39 never meet each other's ports.
 """
 
 from __future__ import annotations
@@ -43,8 +45,9 @@ _claimed: set[int] = set()
 _lock = threading.Lock()
 
 
-def _udp_free(port: int) -> bool:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+def _port_free(port: int, kind: int) -> bool:
+    """Whether 127.0.0.1:port can be bound now (kind: socket.SOCK_STREAM or SOCK_DGRAM)."""
+    with socket.socket(socket.AF_INET, kind) as s:
         try:
             s.bind(("127.0.0.1", port))
         except OSError:
@@ -52,23 +55,21 @@ def _udp_free(port: int) -> bool:
     return True
 
 
-def _tcp_free(port: int) -> bool:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        try:
-            s.bind(("127.0.0.1", port))
-        except OSError:
-            return False
-    return True
+LAST_INSTANCE = 39
 
 
 def free_instance(start: int | None = None) -> int:
-    """The first instance number >= start whose ports are all free (and not handed out in this process)."""
-    n = int(os.environ.get("FCSIM_TEST_INSTANCE_BASE", "40")) if start is None else start
+    """The first instance number >= start (<= LAST_INSTANCE) whose ports are all free (and not handed out in this
+    process)."""
+    n = int(os.environ.get("FCSIM_TEST_INSTANCE_BASE", "11")) if start is None else start
     with _lock:
         while True:
-            ports_free = (_tcp_free(zenoh_port(n, "physics")) and _tcp_free(zenoh_port(n, "fc"))
-                          and all(_udp_free(p) for p in (GCS_LOCAL_BASE + n, API_LOCAL_BASE + n,
-                                                         API_REMOTE_BASE + n)))
+            if n > LAST_INSTANCE:
+                raise RuntimeError(f"no free fcsim instance number up to {LAST_INSTANCE} (ports in use)")
+            tcp = (zenoh_port(n, "physics"), zenoh_port(n, "fc"))
+            udp = (GCS_LOCAL_BASE + n, API_LOCAL_BASE + n, API_REMOTE_BASE + n)
+            ports_free = (all(_port_free(p, socket.SOCK_STREAM) for p in tcp)
+                          and all(_port_free(p, socket.SOCK_DGRAM) for p in udp))
             if n not in _claimed and ports_free:
                 _claimed.add(n)
                 return n

@@ -85,6 +85,16 @@ class Commander:
     offboard_position: np.ndarray | None = None  # OFFBOARD setpoint (m, world); None: velocity only
     offboard_velocity: np.ndarray | None = None  # OFFBOARD velocity setpoint / feed-forward (m/s, world)
     home: np.ndarray = field(default_factory=lambda: np.zeros(3))  # where the vehicle armed (m, world)
+    reached: list[int] = field(default_factory=list)  # mission items (seq) reached; the reader clears it
+    # After a landing: None = disarm at touchdown; > 0 = idle on the ground this long, then disarm (PX4's
+    # COM_DISARM_LAND); <= 0 = stay armed until told. A vehicle flying on fewer rotors always stops at touchdown:
+    # spinning about its thrust axis it cannot stand on its feet with rotors running.
+    disarm_after_landing_s: float | None = None
+    cruise_speed_m_s: float | None = None  # missions and returns fly at most this fast horizontally (m/s)
+    goto_speed_m_s: float | None = None
+    stop_rotors_at_touchdown: bool = False
+    _idle_since: float | None = None
+    _return_seq: int = -1  # the mission's RTL item being flown by a return navigator
     return_height_m: float = 2.0  # RETURN flies at least this high above the ground (m)
 
     @property
@@ -108,6 +118,8 @@ class Commander:
             self.mode = mode
             self.messages.append(f"mode: {mode.value}")
         self.landing = mode is FlightMode.LAND
+        if mode is not FlightMode.IDLE:
+            self._idle_since = None
         if mode not in (FlightMode.MISSION, FlightMode.RETURN):
             self.navigator = None
 
@@ -141,13 +153,24 @@ class Commander:
         self.target = np.array([position[0], position[1], self.ground_z_m + altitude_m])
         self._set_mode(FlightMode.TAKEOFF)
 
-    def goto(self, target: np.ndarray) -> None:
+    def goto(self, target: np.ndarray, speed_m_s: float | None = None) -> None:
+        """Fly to target (m, world); speed_m_s caps the horizontal speed (None: the vehicle's own limit)."""
         if not self.flying or self.mode is FlightMode.LAND:
             raise CommandRefused("cannot go to a position: not flying")
         if not np.all(np.isfinite(target)):
             raise CommandRefused("cannot go to a position: not a finite position")
         self.target = np.array(target, dtype=float)
         self._set_mode(FlightMode.GOTO)
+        self.goto_speed_m_s = speed_m_s
+
+    def speed_limit_m_s(self) -> float | None:
+        """The cap on the horizontal speed now (m/s): a reposition's own speed; on a mission or a return, the
+        mission's DO_CHANGE_SPEED or else cruise_speed_m_s; None: the position loop's own limit."""
+        if self.mode is FlightMode.GOTO:
+            return self.goto_speed_m_s
+        if self.mode in (FlightMode.MISSION, FlightMode.RETURN) and self.navigator is not None:
+            return self.navigator.cruise_speed_m_s or self.cruise_speed_m_s
+        return None
 
     def hold(self, position: np.ndarray) -> None:
         if not self.flying:
@@ -196,7 +219,8 @@ class Commander:
                 items = (*items[:start], NavItem(NavKind.TAKEOFF, (0.0, 0.0, height)), *items[start:])
         self.target = position.copy()
         self._set_mode(FlightMode.MISSION)
-        self.navigator = Navigator(items, self.settings.arrival_radius_m, start)
+        self.navigator = Navigator(items, self.settings.arrival_radius_m, start, self.reached)
+        self._return_seq = -1
 
     def return_to_launch(self, position: np.ndarray) -> None:
         """Climb to return_height_m above the ground (if lower), fly over home, land."""
@@ -208,14 +232,35 @@ class Commander:
 
     def _return_navigator(self, position: np.ndarray) -> Navigator:
         legs = return_legs(position, self.home, self.ground_z_m + self.return_height_m)
-        return Navigator(legs, self.settings.arrival_radius_m)
+        return Navigator(legs, self.settings.arrival_radius_m, reached=self.reached)
+
+    def _landed(self, time_s: float) -> None:
+        self.messages.append("landed")
+        if self.navigator is not None and self.mode is FlightMode.MISSION:
+            self.navigator.complete_current()  # the land item is done
+            self.messages.append("mission finished")
+        elif self._return_seq >= 0:
+            self.reached.append(self._return_seq)  # the mission's RTL item is done
+            self.messages.append("mission finished")
+        self._return_seq = -1
+        wait = self.disarm_after_landing_s
+        if wait is None or self.stop_rotors_at_touchdown:
+            self._set_mode(FlightMode.DISARMED)
+            return
+        self._set_mode(FlightMode.IDLE)
+        self._idle_since = time_s if wait > 0 else None
 
     # --- per tick ---------------------------------------------------------------------------------------
     def update(self, time_s: float, dt: float, position: np.ndarray, velocity: np.ndarray) -> None:
         """Advance the mode machine one tick: arrival, landing descent, landed detection."""
         s = self.settings
         self.velocity_ff[:] = 0.0
-        if self.mode is FlightMode.TAKEOFF:
+        if self.mode is FlightMode.IDLE:
+            wait = self.disarm_after_landing_s
+            if self._idle_since is not None and wait is not None and wait > 0 and time_s - self._idle_since >= wait:
+                self.messages.append("auto-disarm after landing")
+                self._set_mode(FlightMode.DISARMED)
+        elif self.mode is FlightMode.TAKEOFF:
             if abs(position[2] - self.target[2]) < s.arrival_radius_m:
                 self._set_mode(FlightMode.HOLD)
         elif self.mode is FlightMode.GOTO:
@@ -241,6 +286,7 @@ class Commander:
             self.target = leg.target
             self.landing = True
         elif leg.action == "return":
+            self._return_seq = self.navigator.current_seq
             self.navigator = self._return_navigator(position)
         else:
             self.messages.append("mission finished")
@@ -261,7 +307,6 @@ class Commander:
             if self._landed_since is None:
                 self._landed_since = time_s
             elif time_s - self._landed_since >= s.landed_time_s:
-                self.messages.append("landed")
-                self._set_mode(FlightMode.DISARMED)
+                self._landed(time_s)
         else:
             self._landed_since = None

@@ -115,8 +115,8 @@ class FlightController:
     def takeoff(self, altitude_m: float) -> None:
         self.commander.takeoff(self.last_position, altitude_m)
 
-    def goto(self, position: np.ndarray) -> None:
-        self.commander.goto(np.asarray(position, dtype=float))
+    def goto(self, position: np.ndarray, speed_m_s: float | None = None) -> None:
+        self.commander.goto(np.asarray(position, dtype=float), speed_m_s)
 
     def hold(self) -> None:
         self.commander.hold(self.last_position)
@@ -141,6 +141,18 @@ class FlightController:
         if self.supervisor.report_failure(frozenset(rotors), self.time_s):
             self._reconfigure()
 
+    def clear_failures(self, rotors: set[int]) -> None:
+        """Rotors repaired (on the ground): the supervisor marks them healthy; back on four rotors, the nominal
+        controllers and gains fly again."""
+        self.supervisor.clear(rotors, self.time_s)
+        if self.supervisor.configuration is Configuration.NOMINAL:
+            self.reduced = None
+            self.position.set_gains(self.settings.nominal_position)
+            self.n_bar = np.array([0.0, 0.0, 1.0])
+            if self.detector is not None:
+                self.detector.reset()
+        self._drain_messages()
+
     @property
     def configuration(self) -> Configuration:
         return self.supervisor.configuration
@@ -155,6 +167,7 @@ class FlightController:
         pos, vel = sensor.position_m, sensor.velocity_m_s
         self.last_position = pos
         cmdr = self.commander
+        cmdr.stop_rotors_at_touchdown = self.supervisor.configuration is not Configuration.NOMINAL
         cmdr.update(sensor.time_s, self.dt, pos, vel)
         self._drain_messages()
         if not cmdr.flying and self.detector is not None:
@@ -168,6 +181,7 @@ class FlightController:
         if self.detector is not None:
             self._detect(sensor)
         R = quat_to_matrix(sensor.attitude)
+        self.position.limit_speed(cmdr.speed_limit_m_s())
         accel = self.position.update(pos, vel, cmdr.target, self.dt, velocity_ff=cmdr.velocity_ff)
         force = thrust_vector(accel, self.airframe.mass_kg)
         config = self.supervisor.configuration

@@ -43,11 +43,13 @@ class Leg:
 class Navigator:
     """Walks a tuple of NavItems. `update(time_s, position)` returns the current Leg."""
 
-    def __init__(self, items: tuple[NavItem, ...], default_radius_m: float, start: int = 0) -> None:
+    def __init__(self, items: tuple[NavItem, ...], default_radius_m: float, start: int = 0,
+                 reached: list[int] | None = None) -> None:
         self.items = items
         self.default_radius_m = default_radius_m
         self.index = start
-        self.reached: list[int] = []  # seq numbers reached since the last read (the caller clears it)
+        # seq numbers reached since the last read (the caller clears it; it may share one list between navigators)
+        self.reached: list[int] = [] if reached is None else reached
         self.cruise_speed_m_s: float | None = None
         self._target: np.ndarray | None = None
         self._arrived_at: float | None = None
@@ -55,6 +57,15 @@ class Navigator:
     @property
     def finished(self) -> bool:
         return self.index >= len(self.items)
+
+    @property
+    def current_seq(self) -> int:
+        return self.items[self.index].seq if not self.finished else -1
+
+    def complete_current(self) -> None:
+        """The current item is done (e.g. its landing touched down)."""
+        if not self.finished:
+            self._next()
 
     def _next(self) -> None:
         item = self.items[self.index]

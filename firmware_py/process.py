@@ -16,9 +16,11 @@ loop executes its requests between two ticks and publishes the vehicle state aft
 from __future__ import annotations
 
 import argparse
+import faulthandler
 import gc
 import json
 import os
+import signal
 import sys
 import time
 from pathlib import Path
@@ -91,7 +93,7 @@ class FlightControllerProcess:
         ground_z = self.fc.commander.ground_z_m
 
         def on_mission(items) -> None:
-            ap.mission_items = nav_items(items, ground_z)
+            ap.set_mission(nav_items(items, ground_z))
 
         (gcs_host, gcs_port), (api_host, api_port) = args.gcs_target, args.api_target
         gcs, api = LinkConfig.px4_defaults(args.instance, args.mavlink_bind, gcs_host=gcs_host, gcs_port=gcs_port,
@@ -99,7 +101,7 @@ class FlightControllerProcess:
         config = EndpointConfig(sysid, (gcs, api), args.home)
         self.endpoint = MavlinkEndpoint(config, bridge, params, ap.watch, on_mission, log)
         # The endpoint thread must not hold the interpreter for long while the loop waits for its next tick.
-        sys.setswitchinterval(0.0005)
+        sys.setswitchinterval(0.0002)
         self.endpoint.start()
         log(f"MAVLink: sysid {sysid}; GCS link {gcs.bind[0]}:{gcs.bind[1]} -> {gcs.target[0]}:{gcs.target[1]}, "
             f"API link {api.bind[0]}:{api.bind[1]} -> {api.target[0]}:{api.target[1]}; parameters "
@@ -298,6 +300,7 @@ def default_params_path(instance: int) -> Path:
 
 
 def main(argv: list[str] | None = None) -> int:
+    faulthandler.register(signal.SIGUSR1)  # `kill -USR1 <pid>` prints every thread's stack (a hung process)
     args = build_parser().parse_args(argv)
     if args.params is None:
         args.params = default_params_path(args.instance)

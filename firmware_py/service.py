@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import signal
 from collections.abc import Callable
 from typing import Protocol, TypeVar
@@ -37,6 +38,19 @@ class ServiceProcess(Protocol):
     def finish(self) -> None: ...
 
 
+REALTIME_PRIORITY = 10  # SCHED_FIFO priority of a real-time loop's thread (1..99; low: the kernel's come first)
+
+
+def real_time_priority() -> str:
+    """Give the calling thread (the fixed-rate loop, not the MAVLink thread) SCHED_FIFO if allowed, so a busy
+    machine delays its wake-ups less. Returns a sentence for the log; without the privilege nothing changes."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(REALTIME_PRIORITY))
+    except (OSError, AttributeError) as exc:
+        return f"real-time scheduling not available ({exc}); the loop runs at normal priority"
+    return f"loop thread at real-time priority (SCHED_FIFO {REALTIME_PRIORITY})"
+
+
 def serve(proc: ServiceProcess, mode: str, banner: str, log: Callable[[str], None]) -> int:
     """SIGTERM and SIGINT end the loop at the next tick; the process always finishes (logs, statistics)."""
 
@@ -46,6 +60,8 @@ def serve(proc: ServiceProcess, mode: str, banner: str, log: Callable[[str], Non
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
     log(banner)
+    if mode == "realtime":
+        log(real_time_priority())
     code = proc.run_lockstep() if mode == "lockstep" else proc.run_realtime()
     proc.finish()
     return code

@@ -14,14 +14,17 @@ Every wait has a timeout and raises VehicleError with a sentence saying what did
 # ruff: noqa: E402  (MAVLINK20 must be set before pymavlink is imported)
 from __future__ import annotations
 
+import argparse
 import math
 import os
 import struct
+import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 os.environ.setdefault("MAVLINK20", "1")
+import numpy as np
 from pymavlink import mavutil
 
 from firmware_py.mavlink.geo import Home, global_from_world, world_from_ned
@@ -35,6 +38,39 @@ RESULT_NAMES = {v: k for k, v in vars(M).items() if k.startswith("MAV_RESULT_") 
 
 class VehicleError(RuntimeError):
     """Something the script waited for did not happen; the message says what."""
+
+
+class CommandRefused(VehicleError):
+    """The vehicle answered a command with something other than MAV_RESULT_ACCEPTED."""
+
+    def __init__(self, message: str, result: int) -> None:
+        super().__init__(message)
+        self.result = result
+        self.result_name = RESULT_NAMES.get(result, str(result))
+
+
+@dataclass(frozen=True)
+class StatusText:
+    """A STATUSTEXT as it arrived: vehicle time (s, the newest LOCAL_POSITION_NED's), wall time (monotonic s)."""
+
+    time_s: float
+    wall_s: float
+    severity: int  # MAV_SEVERITY (0 emergency .. 7 debug)
+    text: str
+
+
+@dataclass(frozen=True)
+class MissionItem:
+    """One MISSION_ITEM_INT to upload: command (MAV_CMD), frame (MAV_FRAME), params 1-4, x/y (degE7 for global
+    frames), z (m; relative to home in GLOBAL_RELATIVE_ALT_INT)."""
+
+    command: int
+    frame: int = M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+    params: tuple[float, float, float, float] = (0.0, 0.0, 0.0, math.nan)
+    x: int = 0
+    y: int = 0
+    z: float = 0.0
+    autocontinue: bool = True
 
 
 @dataclass(frozen=True)
@@ -59,6 +95,52 @@ class Sample:
               "yaw_rad", "armed", "mode", "system_status")
 
 
+def progress(text: str) -> None:
+    """A progress line for the user (stderr; stdout carries the results)."""
+    print(text, file=sys.stderr, flush=True)
+
+
+def run_main(main: Callable[[argparse.Namespace], int], parser: argparse.ArgumentParser,
+             argv: Sequence[str] | None = None) -> int:
+    """Parse arguments (argparse exits 2 on bad ones) and run `main`; a VehicleError (no heartbeat, command
+    refused, timeout) is printed as `error: ...` on stderr and gives EXIT_ERROR, Ctrl-C gives EXIT_ERROR too."""
+    args = parser.parse_args(argv)
+    try:
+        return main(args)
+    except VehicleError as exc:
+        print(f"error: {exc}", file=sys.stderr, flush=True)
+        return EXIT_ERROR
+    except KeyboardInterrupt:
+        print("error: interrupted", file=sys.stderr, flush=True)
+        return EXIT_ERROR
+
+
+def rotor_argument(text: str) -> int:
+    """argparse type: a rotor number 1-4 (the paper's numbering) or 0 = all."""
+    try:
+        rotor = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"rotor must be a number 0-4, got {text!r}") from None
+    if not 0 <= rotor <= 4:
+        raise argparse.ArgumentTypeError(f"rotor must be 1-4 (or 0 = all), got {rotor}")
+    return rotor
+
+
+def bounded_float(low: float, high: float) -> Callable[[str], float]:
+    """argparse type: a number within [low, high] (units as the option says)."""
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+        if not low <= value <= high:
+            raise argparse.ArgumentTypeError(f"{value:g} is outside {low:g}..{high:g}")
+        return value
+
+    return parse
+
+
 def add_connection_argument(parser) -> None:
     parser.add_argument("--connect", default=DEFAULT_CONNECTION, metavar="URL",
                         help=f"pymavlink connection string (default {DEFAULT_CONNECTION}: fcsim instance 0's API "
@@ -67,8 +149,15 @@ def add_connection_argument(parser) -> None:
 
 
 def connect(url: str = DEFAULT_CONNECTION, timeout: float = 30.0, sysid: int | None = None) -> Vehicle:
-    """Listen on `url` until an autopilot's HEARTBEAT arrives (from `sysid`, if given)."""
-    conn = mavutil.mavlink_connection(url, source_system=255, source_component=M.MAV_COMP_ID_MISSIONPLANNER)
+    """Listen on `url` until an autopilot's HEARTBEAT arrives (from `sysid`, if given).
+
+    Raises VehicleError for a connection string pymavlink cannot open (unknown host, bad port, no such device)
+    and when no heartbeat arrives within `timeout` s (wall)."""
+    try:
+        conn = mavutil.mavlink_connection(url, source_system=255, source_component=M.MAV_COMP_ID_MISSIONPLANNER)
+    except Exception as exc:  # pymavlink raises ValueError, OSError, serial errors ... for bad strings
+        raise VehicleError(f"cannot open connection {url!r}: {exc} (expected e.g. udpin:127.0.0.1:14540, "
+                           "udpout:HOST:PORT, tcp:HOST:PORT)") from exc
     vehicle = Vehicle(conn)
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
@@ -90,8 +179,11 @@ class Vehicle:
         self.sysid = 0
         self.latest: dict[str, object] = {}
         self.statustexts: list[tuple[float, int, str]] = []  # (wall time, severity, text)
+        self.texts: list[StatusText] = []  # the same STATUSTEXTs with the vehicle time
+        self._chunks: dict[int, list[str]] = {}  # STATUSTEXT id -> chunks so far
         self.samples: list[Sample] | None = None  # set to [] to record LOCAL_POSITION_NED samples
-        self.on_message: Callable[[object], None] | None = None
+        self.on_message: Callable[[object], None] | None = None  # the script's own hook, called on every message
+        self._waiters: list[Callable[[object], None]] = []  # wait_message's hooks (leave on_message alone)
         self._last_beat = 0.0
 
     def __enter__(self) -> Vehicle:
@@ -124,15 +216,32 @@ class Vehicle:
         kind = msg.get_type()
         self.latest[kind] = msg
         if kind == "STATUSTEXT":
-            self.statustexts.append((time.monotonic(), msg.severity, msg.text))
+            self._statustext(msg)
         elif kind == "LOCAL_POSITION_NED" and self.samples is not None:
             att, hb = self.latest.get("ATTITUDE"), self.latest.get("HEARTBEAT")
             self.samples.append(Sample(msg.time_boot_ms / 1e3, msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz,
                                        att.roll if att else math.nan, att.pitch if att else math.nan,
                                        att.yaw if att else math.nan, self.armed, self.mode,
                                        hb.system_status if hb else -1))
+        for waiter in list(self._waiters):
+            waiter(msg)
         if self.on_message is not None:
             self.on_message(msg)
+
+    def _statustext(self, msg) -> None:
+        """Log a STATUSTEXT; MAVLink 2 chunks (same id != 0, chunk_seq counting up) are joined first: a chunk
+        shorter than the 50-character field ends the text."""
+        ident = getattr(msg, "id", 0)
+        if ident:
+            self._chunks.setdefault(ident, []).append(msg.text)
+            if len(msg.text) == 50:
+                return
+            text = "".join(self._chunks.pop(ident))
+        else:
+            text = msg.text
+        now = time.monotonic()
+        self.statustexts.append((now, msg.severity, text))
+        self.texts.append(StatusText(self.time_s, now, msg.severity, text))
 
     def wait(self, predicate: Callable[[], bool], timeout: float, what: str) -> None:
         deadline = time.monotonic() + timeout
@@ -148,11 +257,11 @@ class Vehicle:
             if msg.get_type() == kind and condition(msg):
                 got.append(msg)
 
-        self.on_message = hook
+        self._waiters.append(hook)
         try:
             self.wait(lambda: bool(got), timeout, kind)
         finally:
-            self.on_message = None
+            self._waiters.remove(hook)
         return got[0]
 
     # --- state ----------------------------------------------------------------------------------------------
@@ -197,9 +306,8 @@ class Vehicle:
                 ack = self.wait_message("COMMAND_ACK", timeout, lambda m: m.command == command)
             except VehicleError:
                 continue
-            if check and ack.result != M.MAV_RESULT_ACCEPTED:
-                raise VehicleError(f"command {command} refused: {RESULT_NAMES.get(ack.result, ack.result)}"
-                                   f"{self._last_text()}")
+            if check:
+                self._check(command, ack.result)
             return ack.result
         raise VehicleError(f"command {command}: no COMMAND_ACK after {retries + 1} tries")
 
@@ -207,10 +315,14 @@ class Vehicle:
                     z: float, timeout: float = 1.0, check: bool = True) -> int:
         self.conn.mav.command_int_send(self.sysid, 1, frame, command, 0, 0, *params, x, y, z)
         ack = self.wait_message("COMMAND_ACK", timeout, lambda m: m.command == command)
-        if check and ack.result != M.MAV_RESULT_ACCEPTED:
-            raise VehicleError(f"command {command} refused: {RESULT_NAMES.get(ack.result, ack.result)}"
-                               f"{self._last_text()}")
+        if check:
+            self._check(command, ack.result)
         return ack.result
+
+    def _check(self, command: int, result: int) -> None:
+        if result != M.MAV_RESULT_ACCEPTED:
+            raise CommandRefused(f"command {command} refused: {RESULT_NAMES.get(result, result)}{self._last_text()}",
+                                 result)
 
     def _last_text(self) -> str:
         recent = [t for w, _, t in self.statustexts if time.monotonic() - w < 2.0]
@@ -236,18 +348,56 @@ class Vehicle:
 
     def goto_ned(self, north_m: float, east_m: float, down_m: float) -> None:
         """DO_REPOSITION (COMMAND_INT, global frame, altitude relative to home) to a local NED point."""
-        lat, lon, _ = global_from_world(self.home(), world_from_ned([north_m, east_m, 0.0]))
+        hp = self.latest.get("HOME_POSITION") or self.wait_message("HOME_POSITION", 5.0)
+        # Local NED's origin stays where the vehicle booted; home moves to where it armed (its local x, y).
+        home = Home(hp.latitude / 1e7, hp.longitude / 1e7, hp.altitude / 1e3)
+        lat, lon, _ = global_from_world(home, world_from_ned([north_m - hp.x, east_m - hp.y, 0.0]))
         self.command_int(M.MAV_CMD_DO_REPOSITION, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
                          (-1.0, M.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, 0.0, math.nan),
                          int(round(lat * 1e7)), int(round(lon * 1e7)), -down_m)
 
-    def inject_failure(self, rotor: int, off: bool = True) -> None:
-        """Rotor 1-4 off (or back on): MAV_CMD_INJECT_FAILURE, unit motor, instance = rotor (0 = all)."""
-        self.command(M.MAV_CMD_INJECT_FAILURE, M.FAILURE_UNIT_SYSTEM_MOTOR,
-                     M.FAILURE_TYPE_OFF if off else M.FAILURE_TYPE_OK, rotor)
+    def inject_failure(self, rotor: int | Sequence[int], off: bool = True, check: bool = True) -> int:
+        """Rotor(s) off (or back on): MAV_CMD_INJECT_FAILURE, unit motor. One rotor 1-4 (0 = all) goes in param3
+        (instance, as MAVSDK sends it); several go as a bitmask in param4 (bit 0 = rotor 1) with param3 NaN.
+        Returns the MAV_RESULT (raises CommandRefused unless accepted, when `check`)."""
+        kind = M.FAILURE_TYPE_OFF if off else M.FAILURE_TYPE_OK
+        rotors = [rotor] if isinstance(rotor, int) else list(rotor)
+        if len(rotors) == 1:
+            return self.command(M.MAV_CMD_INJECT_FAILURE, M.FAILURE_UNIT_SYSTEM_MOTOR, kind, rotors[0],
+                                check=check)
+        mask = sum(1 << (r - 1) for r in rotors)
+        return self.command(M.MAV_CMD_INJECT_FAILURE, M.FAILURE_UNIT_SYSTEM_MOTOR, kind, math.nan, mask,
+                            check=check)
 
     def set_message_rate(self, message_id: int, rate_hz: float) -> None:
         self.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, message_id, 1e6 / rate_hz)
+
+    def request_position_rate(self, rate_hz: float = 100.0) -> None:
+        """LOCAL_POSITION_NED and ATTITUDE at rate_hz (Hz, vehicle time) via SET_MESSAGE_INTERVAL."""
+        self.set_message_rate(M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, rate_hz)
+        self.set_message_rate(M.MAVLINK_MSG_ID_ATTITUDE, rate_hz)
+
+    def wait_settled(self, point_ned: Sequence[float], tolerance_m: float = 0.05, speed_m_s: float = 0.05,
+                     hold_s: float = 3.0, timeout: float = 60.0) -> None:
+        """Until the vehicle has stayed within tolerance_m (m) of point_ned (local NED, m) moving slower than
+        speed_m_s (m/s) for hold_s seconds of vehicle time."""
+        target = np.asarray(point_ned, dtype=float)
+        since: list[float] = []
+
+        def settled() -> bool:
+            lp = self.latest.get("LOCAL_POSITION_NED")
+            if lp is None:
+                return False
+            near = (np.linalg.norm(np.array([lp.x, lp.y, lp.z]) - target) < tolerance_m
+                    and math.sqrt(lp.vx**2 + lp.vy**2 + lp.vz**2) < speed_m_s)
+            if not near:
+                since.clear()
+                return False
+            since[:] = since or [self.time_s]
+            return self.time_s - since[0] >= hold_s
+
+        self.wait(settled, timeout, f"the vehicle to hold within {tolerance_m:g} m of {tuple(target.round(2))} "
+                  f"for {hold_s:g} s")
 
     def wait_height(self, height_m: float, tolerance_m: float = 0.1, timeout: float = 30.0) -> None:
         self.wait(lambda: "LOCAL_POSITION_NED" in self.latest and abs(self.height_m - height_m) < tolerance_m,
@@ -260,19 +410,72 @@ class Vehicle:
         """Until the vehicle's clock (sim time) reaches time_s."""
         self.wait(lambda: self.time_s >= time_s, timeout, f"vehicle time {time_s:.2f} s")
 
+    # --- missions -------------------------------------------------------------------------------------------
+    def global_item(self, command: int, north_m: float, east_m: float, height_m: float,
+                    params: tuple[float, float, float, float] = (0.0, 0.0, 0.0, math.nan)) -> MissionItem:
+        """A MissionItem at a local NED point (north, east in m about home; height in m above home), in frame
+        GLOBAL_RELATIVE_ALT_INT."""
+        hp = self.latest.get("HOME_POSITION") or self.wait_message("HOME_POSITION", 5.0)
+        # Local NED's origin stays where the vehicle booted; home moves to where it armed (its local x, y).
+        home = Home(hp.latitude / 1e7, hp.longitude / 1e7, hp.altitude / 1e3)
+        lat, lon, _ = global_from_world(home, world_from_ned([north_m - hp.x, east_m - hp.y, 0.0]))
+        return MissionItem(command, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, params, int(round(lat * 1e7)),
+                           int(round(lon * 1e7)), height_m)
+
+    def upload_mission(self, items: Sequence[MissionItem], timeout: float = 5.0) -> None:
+        """Upload a mission (MISSION_COUNT, then a MISSION_ITEM_INT per MISSION_REQUEST_INT, until MISSION_ACK).
+        Raises VehicleError if the vehicle rejects it (the ACK's MAV_MISSION_RESULT named) or goes quiet."""
+        names = {v: k for k, v in vars(M).items() if k.startswith("MAV_MISSION_") and isinstance(v, int)}
+        got: list = []
+
+        def hook(msg) -> None:
+            if msg.get_type() in ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK") and (
+                    getattr(msg, "mission_type", 0) == M.MAV_MISSION_TYPE_MISSION):
+                got.append(msg)
+
+        self._waiters.append(hook)
+        try:
+            self.conn.mav.mission_count_send(self.sysid, 1, len(items), M.MAV_MISSION_TYPE_MISSION)
+            while True:
+                self.wait(lambda: bool(got), timeout, "the vehicle's MISSION_REQUEST_INT or MISSION_ACK (upload)")
+                msg = got.pop(0)
+                if msg.get_type() == "MISSION_ACK":
+                    if msg.type != M.MAV_MISSION_ACCEPTED:
+                        raise VehicleError(f"mission upload refused: {names.get(msg.type, msg.type)}"
+                                           f"{self._last_text()}")
+                    return
+                if not 0 <= msg.seq < len(items):
+                    raise VehicleError(f"mission upload: the vehicle asked for item {msg.seq} of {len(items)}")
+                it = items[msg.seq]
+                self.conn.mav.mission_item_int_send(self.sysid, 1, msg.seq, it.frame, it.command, int(msg.seq == 0),
+                                                    int(it.autocontinue), *it.params, it.x, it.y, it.z,
+                                                    M.MAV_MISSION_TYPE_MISSION)
+        finally:
+            self._waiters.remove(hook)
+
     # --- parameters -----------------------------------------------------------------------------------------
-    def param_get(self, name: str, timeout: float = 2.0) -> float:
-        self.conn.mav.param_request_read_send(self.sysid, 1, name.encode(), -1)
-        msg = self.wait_message("PARAM_VALUE", timeout, lambda m: m.param_id == name)
+    def _param_request(self, send: Callable[[], None], name: str, timeout: float, retries: int):
+        """Send (and resend up to `retries` times, `timeout` s apart) until a PARAM_VALUE named `name` arrives."""
+        for _ in range(retries + 1):
+            send()
+            try:
+                return self.wait_message("PARAM_VALUE", timeout, lambda m: m.param_id == name)
+            except VehicleError:
+                continue
+        raise VehicleError(f"no PARAM_VALUE for {name} after {retries + 1} tries {timeout:g} s apart")
+
+    def param_get(self, name: str, timeout: float = 1.0, retries: int = 2) -> float:
+        msg = self._param_request(lambda: self.conn.mav.param_request_read_send(self.sysid, 1, name.encode(), -1),
+                                  name, timeout, retries)
         return _param_number(msg)
 
-    def param_set(self, name: str, value: float, timeout: float = 2.0) -> float:
+    def param_set(self, name: str, value: float, timeout: float = 1.0, retries: int = 2) -> float:
         """Set and return the value the vehicle echoes (INT32 parameters are sent bytewise, as PX4 expects)."""
-        self.conn.mav.param_request_read_send(self.sysid, 1, name.encode(), -1)
-        kind = self.wait_message("PARAM_VALUE", timeout, lambda m: m.param_id == name).param_type
+        kind = self._param_request(lambda: self.conn.mav.param_request_read_send(self.sysid, 1, name.encode(), -1),
+                                   name, timeout, retries).param_type
         wire = _int_bytes(int(value)) if kind == M.MAV_PARAM_TYPE_INT32 else float(value)
-        self.conn.mav.param_set_send(self.sysid, 1, name.encode(), wire, kind)
-        echo = self.wait_message("PARAM_VALUE", timeout, lambda m: m.param_id == name)
+        echo = self._param_request(lambda: self.conn.mav.param_set_send(self.sysid, 1, name.encode(), wire, kind),
+                                   name, timeout, retries)
         return _param_number(echo)
 
 

@@ -90,6 +90,11 @@ class PositionController:
         self.kv = 2.0 * gains.damping * gains.natural_frequency_rad_s
         self.kp = gains.natural_frequency_rad_s / (2.0 * gains.damping)
 
+    def limit_speed(self, speed_m_s: float | None) -> None:
+        """Cap the commanded speed at speed_m_s (m/s) until changed; None: the gains' max_speed_m_s."""
+        limit = self.gains.max_speed_m_s if speed_m_s is None else min(speed_m_s, self.gains.max_speed_m_s)
+        self._packed[7] = limit
+
     def reset(self) -> None:
         self.integral[:] = 0.0
 

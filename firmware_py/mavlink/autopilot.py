@@ -52,11 +52,16 @@ class Autopilot:
         self.selected = Px4Mode.LOITER  # the mode a vehicle on the ground shows (and starts in, if armed)
         self.mission_items: tuple = ()  # NavItems of the uploaded mission (set by the endpoint thread)
         self.injected: set[int] = set()  # rotors the physics has been told to stop
+        self.cruise_speed_m_s: float | None = None  # DO_CHANGE_SPEED (until restart); None: MPC_XY_CRUISE
+        self.mission_seq = 0  # MAVLink seq of the mission item being (or last) flown; len(mission) when done
         self._dll_triggered = False
         self._offboard_lost = False
 
     # --- between ticks ----------------------------------------------------------------------------------
     def service(self) -> None:
+        c = self.fc.commander
+        c.disarm_after_landing_s = float(self.params.get("COM_DISARM_LAND"))
+        c.cruise_speed_m_s = self.cruise_speed_m_s or float(self.params.get("MPC_XY_CRUISE"))
         for req in self.bridge.take_requests():
             if req.verb == "expired":  # the endpoint already answered TEMPORARILY_REJECTED
                 continue
@@ -73,21 +78,37 @@ class Autopilot:
     def publish(self, sensor: SensorFrame, act: ActuatorFrame) -> None:
         fc, c = self.fc, self.fc.commander
         reason = self.prearm_reason()
-        nav = c.navigator
         self.bridge.state = VehicleState(
             sensor=sensor, actuators=act, mode=c.mode, landed_state=c.landed_state,
             configuration=fc.configuration, phase=fc.supervisor.phase, failed_rotors=fc.supervisor.failed,
             home=c.home, ground_z_m=c.ground_z_m, target=c.target.copy(),
-            mission_index=nav.index if nav is not None and c.mode is FlightMode.MISSION else -1,
+            mission_seq=self._mission_progress(),
             prearm_ok=not reason, prearm_reason=reason, thrust_max_n=fc.airframe.thrust_max_n,
             px4_mode=reported_mode(c.mode, self.selected))
-        if nav is not None and nav.reached:
-            for seq in nav.reached:
-                self.bridge.reached.put(seq)
-            nav.reached.clear()
+        for seq in c.reached:
+            self.bridge.reached.put(seq)
+        c.reached.clear()
         for _, text in fc.events:
             critical = "lost" in text or "no relaxed hover" in text
             self.bridge.events.put((S.MAV_SEVERITY_CRITICAL if critical else S.MAV_SEVERITY_INFO, text))
+
+    def set_mission(self, items: tuple) -> None:
+        """A new mission was uploaded (endpoint thread): progress starts over."""
+        self.mission_items = items
+        self.mission_seq = 0
+
+    def _mission_progress(self) -> int:
+        c = self.fc.commander
+        nav = c.navigator
+        if c.mode is FlightMode.MISSION and nav is not None:
+            if nav.finished:
+                self.mission_seq = len(self.mission_items)
+            else:
+                seq = nav.items[nav.index].seq
+                self.mission_seq = seq if seq >= 0 else self.mission_seq
+        elif self.mission_seq < len(self.mission_items) and any("mission finished" in t for _, t in self.fc.events):
+            self.mission_seq = len(self.mission_items)
+        return self.mission_seq
 
     def prearm_reason(self) -> str:
         """Why arming would be refused now ("" when it would succeed)."""
@@ -155,14 +176,19 @@ class Autopilot:
             self.fc.hold()
         return S.MAV_RESULT_ACCEPTED, ""
 
-    def _do_reposition(self, target: np.ndarray) -> tuple[int, str]:
-        """target: world m; NaN components keep the present setpoint's (DO_REPOSITION's "unchanged")."""
+    def _do_change_speed(self, speed_m_s: float) -> tuple[int, str]:
+        self.cruise_speed_m_s = speed_m_s
+        return S.MAV_RESULT_ACCEPTED, ""
+
+    def _do_reposition(self, target: np.ndarray, speed_m_s: float | None) -> tuple[int, str]:
+        """target: world m; NaN components keep the present setpoint's (DO_REPOSITION's "unchanged");
+        speed_m_s: the ground speed asked for (None: as fast as the position loop flies a step)."""
         c = self.fc.commander
         if not c.flying or c.landing:
             return S.MAV_RESULT_DENIED, "Reposition denied: not flying"
         goal = np.where(np.isfinite(target), target, c.target)
         goal[2] = max(goal[2], c.ground_z_m + 0.1)
-        self.fc.goto(goal)
+        self.fc.goto(goal, speed_m_s)
         return S.MAV_RESULT_ACCEPTED, ""
 
     def _do_set_mode(self, mode: Px4Mode) -> tuple[int, str]:
@@ -197,10 +223,17 @@ class Autopilot:
         items = self.mission_items
         if not items:
             return S.MAV_RESULT_DENIED, "Mission denied: no mission uploaded"
-        nav = self.fc.commander.navigator
-        start = first if first >= 0 else (nav.index if nav is not None and not nav.finished else 0)
+        start = first if first >= 0 else (self.mission_seq if self.mission_seq < len(items) else 0)
         self.fc.start_mission(items, self._takeoff_height(math.nan), start)
+        self.mission_seq = start
         self.selected = Px4Mode.MISSION
+        return S.MAV_RESULT_ACCEPTED, ""
+
+    def _do_mission_set_current(self, seq: int) -> tuple[int, str]:
+        """MISSION_SET_CURRENT: the mission goes on from item seq (at once, if it is being flown)."""
+        self.mission_seq = seq
+        if self.fc.commander.mode is FlightMode.MISSION:
+            return self._do_mission_start(seq)
         return S.MAV_RESULT_ACCEPTED, ""
 
     def _do_offboard(self) -> tuple[int, str]:
@@ -233,7 +266,7 @@ class Autopilot:
                 self.send_fault(r, 1.0, False)
                 self.injected.discard(r)
             if not self.fc.commander.flying:
-                self.fc.supervisor.clear(set(rotors), self.fc.time_s)
+                self.fc.clear_failures(set(rotors))
             return S.MAV_RESULT_ACCEPTED, f"Failure cleared: rotor {names} working again"
         if not self.fc.commander.flying:
             return S.MAV_RESULT_DENIED, "Failure injection denied: the vehicle is not flying"

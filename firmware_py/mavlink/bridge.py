@@ -35,7 +35,7 @@ class VehicleState:
     home: np.ndarray  # (3,) m, world: where the vehicle armed (the origin before that)
     ground_z_m: float  # centre-of-mass height when standing on the ground
     target: np.ndarray  # (3,) m, world: the position setpoint being flown
-    mission_index: int  # index of the mission item being flown (-1 when no mission runs)
+    mission_seq: int  # seq of the mission item being (or last) flown; the item count once the mission is done
     prearm_ok: bool
     prearm_reason: str
     thrust_max_n: float

@@ -84,7 +84,6 @@ class CommandRouter:
         self.ground_z = ground_z
         self.answer_local = answer_local
         self.offboard_ready = offboard_ready
-        self.cruise_speed_m_s: float | None = None
         self._pending: dict[tuple, tuple[Request, Link, Address, Command]] = {}
         self._answered: dict[tuple, tuple[float, int]] = {}
         self._acks: queue.SimpleQueue[tuple[tuple, int]] = queue.SimpleQueue()  # filled by the control loop
@@ -140,7 +139,7 @@ class CommandRouter:
             return Request("set_mode", (mode,))
         if c == S.MAV_CMD_NAV_TAKEOFF:
             return Request("takeoff", (self._height(p[6]),))
-        if c == S.MAV_CMD_NAV_LAND:
+        if c in (S.MAV_CMD_NAV_LAND, S.MAV_CMD_DO_LAND_START):  # MAVProxy's `land` sends DO_LAND_START
             return Request("land")
         if c == S.MAV_CMD_NAV_RETURN_TO_LAUNCH:
             return Request("return")
@@ -149,8 +148,7 @@ class CommandRouter:
         if c == S.MAV_CMD_DO_CHANGE_SPEED:
             if not (math.isfinite(p[1]) and 0 < p[1] <= 20):
                 return S.MAV_RESULT_DENIED
-            self.cruise_speed_m_s = p[1]
-            return S.MAV_RESULT_ACCEPTED
+            return Request("change_speed", (p[1],))
         if c == S.MAV_CMD_DO_FLIGHTTERMINATION:
             return Request("terminate") if p[0] > 0.5 else S.MAV_RESULT_ACCEPTED
         if c == S.MAV_CMD_MISSION_START:
@@ -193,7 +191,8 @@ class CommandRouter:
             target[2] = math.nan
         if known and float(np.hypot(target[0], target[1])) > 1000.0:
             return S.MAV_RESULT_DENIED  # more than 1 km from home: a typo, not a flight plan
-        return Request("reposition", (target,))
+        speed = p[0] if math.isfinite(p[0]) and 0 < p[0] <= 20 else None  # param1: ground speed, -1 = default
+        return Request("reposition", (target, speed))
 
     # --- answers ----------------------------------------------------------------------------------------
     def _finish(self, key: tuple, link: Link, addr: Address, cmd: Command, result: int) -> None:

@@ -12,7 +12,6 @@ bad_setpoint, and per link sent / send_errors.
 
 from __future__ import annotations
 
-import select
 import struct
 import sys
 import threading
@@ -37,9 +36,10 @@ from firmware_py.mavlink.params import ParamStore
 
 S = mavlink
 POLL_S = 0.002
+YIELD_EVERY = 8  # messages handled between two voluntary hand-overs of the interpreter (a flood is many)
 HEARTBEAT_PERIOD_S = 1.0
 STATUSTEXT_CHUNK = 50
-FTP_NAK, FTP_ERROR_UNKNOWN_COMMAND = 129, 7
+FTP_NAK, FTP_ERROR_FILE_NOT_FOUND = 129, 10  # MAVProxy falls back to PARAM_REQUEST_LIST at once
 CAPABILITIES = (S.MAV_PROTOCOL_CAPABILITY_MISSION_INT | S.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
                 | S.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
                 | S.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
@@ -77,7 +77,8 @@ class MavlinkEndpoint:
         self.ctx = telemetry.TelemetryContext(config.home, lambda: len(self.mission.snapshot.items))
         self.router = CommandRouter(bridge, lambda: config.home, self._ground_z, self._answer_local, self.rates.live)
         self.mission = MissionProtocol(lambda: config.home, self._send_to_peer, system_id=config.sysid,
-                                       on_mission_changed=lambda snap: on_mission(snap.items))
+                                       on_mission_changed=lambda snap: on_mission(snap.items),
+                                       on_set_current=lambda seq: bridge.post(Request("mission_set_current", (seq,))))
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="mavlink", daemon=True)
 
@@ -109,10 +110,14 @@ class MavlinkEndpoint:
                     self.log(f"mavlink: internal error (ignored): {exc!r}")
 
     def _poll(self) -> None:
-        readable, _, _ = select.select(self.links, [], [], POLL_S)
-        for link in readable:
-            for msg, addr in link.receive():
+        # A fixed cadence, not a wake-up per datagram: a flood then costs batches, not thousands of hand-overs of
+        # the interpreter between this thread and the control loop.
+        time.sleep(POLL_S)
+        for link in self.links:
+            for i, (msg, addr) in enumerate(link.receive()):
                 self._dispatch(msg, link, addr)
+                if i % YIELD_EVERY == YIELD_EVERY - 1:
+                    time.sleep(0)  # let a waiting control loop have the interpreter now
         self.router.flush()
         self.mission.tick()
         self._send_statustexts()
@@ -165,7 +170,7 @@ class MavlinkEndpoint:
         if state is None:
             return
         try:
-            setpoint = decode_setpoint(msg, self.config.home, state.home, state.ground_z_m)
+            setpoint = decode_setpoint(msg, self.config.home, state.ground_z_m)
         except SetpointError as exc:
             self.counts["bad_setpoint"] += 1
             self._warn_once(f"setpoint {exc}", f"Offboard setpoint refused: {exc}")
@@ -179,7 +184,7 @@ class MavlinkEndpoint:
         payload = bytes(msg.payload)
         seq, session, opcode = struct.unpack_from("<HBB", payload) if len(payload) >= 4 else (0, 0, 0)
         reply = struct.pack("<HBBBBBBI", (seq + 1) & 0xFFFF, session, FTP_NAK, 1, opcode, 0, 0, 0)
-        reply += bytes([FTP_ERROR_UNKNOWN_COMMAND])
+        reply += bytes([FTP_ERROR_FILE_NOT_FOUND])
         reply = reply.ljust(251, b"\x00")
         link.send(S.MAVLink_file_transfer_protocol_message(0, msg.get_srcSystem(), msg.get_srcComponent(),
                                                            list(reply)), addr)

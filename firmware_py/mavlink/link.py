@@ -3,7 +3,8 @@
 PX4 SITL conventions (instance N): the GCS link is bound to 18570 + N and sends to 14550; the API (offboard)
 link is bound to 14580 + N and sends to 14540 + N. Every link replies to whoever has sent it valid MAVLink
 (at most MAX_PEERS of them, the most recent kept). Parsing is robust: garbage, bad CRCs and truncated frames
-are counted and skipped, never raised.
+are counted and skipped, never raised. Each datagram is parsed on its own (a truncated frame cannot swallow the
+start of the next datagram).
 """
 
 from __future__ import annotations
@@ -33,6 +34,26 @@ class LinkError(OSError):
     pass
 
 
+V2_MAGIC, V1_MAGIC = 0xFD, 0xFE
+V2_OVERHEAD, V1_OVERHEAD, SIGNATURE_LEN = 12, 8, 13
+
+
+def whole_frames(data: bytes) -> bool:
+    """True if the datagram is a sequence of complete MAVLink 1/2 frames by their magic and length bytes
+    (CRCs are checked by the parser)."""
+    pos, n = 0, len(data)
+    while pos < n:
+        magic = data[pos]
+        if magic == V2_MAGIC and pos + 3 <= n:
+            size = V2_OVERHEAD + data[pos + 1] + (SIGNATURE_LEN if data[pos + 2] & 1 else 0)
+        elif magic == V1_MAGIC and pos + 2 <= n:
+            size = V1_OVERHEAD + data[pos + 1]
+        else:
+            return False
+        pos += size
+    return pos == n
+
+
 @dataclass(frozen=True)
 class LinkConfig:
     name: str  # "gcs" or "api"
@@ -48,6 +69,21 @@ class LinkConfig:
         return gcs, api
 
 
+RECEIVE_BUFFER_BYTES = 4 << 20  # a burst of garbage must not crowd out the next real command
+
+
+def _large_receive_buffer(sock: socket.socket) -> None:
+    """Ask for RECEIVE_BUFFER_BYTES (root may exceed net.core.rmem_max; others get what the kernel allows)."""
+    for option in (getattr(socket, "SO_RCVBUFFORCE", None), socket.SO_RCVBUF):
+        if option is None:
+            continue
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, option, RECEIVE_BUFFER_BYTES)
+            return
+        except OSError:
+            continue
+
+
 class Link:
     """A UDP MAVLink 2 link of the autopilot (sysid, compid 1). Not thread-safe: one thread owns it."""
 
@@ -55,6 +91,7 @@ class Link:
         self.config = config
         self.sysid = sysid
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        _large_receive_buffer(self.sock)
         try:
             self.sock.bind(config.bind)
         except OSError as exc:
@@ -64,8 +101,8 @@ class Link:
                                 f"(another fcsim instance? use --instance)") from exc
             raise LinkError(f"cannot bind MAVLink {config.name} link to {config.bind}: {exc}") from exc
         self.sock.setblocking(False)
-        self.mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=AUTOPILOT_COMPONENT)
-        self.mav.robust_parsing = True
+        self.mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=AUTOPILOT_COMPONENT)  # sends
+        self.parser = self._fresh_parser()
         self.peers: dict[Address, float] = {}  # address -> wall time of its last valid message
         self.counts: Counter[str] = Counter()
 
@@ -100,12 +137,20 @@ class Link:
                 self.counts["socket_errors"] += 1
                 continue
             self.counts["datagrams"] += 1
+            if not whole_frames(data):  # cheap check first: resynchronising on garbage byte by byte is slow
+                self.counts["bad"] += 1
+                continue
+            parser = self.parser
+            parser.buf, parser.buf_index, parser.have_prefix_error = bytearray(), 0, False
+            parser.expected_length = mavlink.HEADER_LEN_V1 + 2
             try:
-                msgs = self.mav.parse_buffer(data) or []
+                msgs = parser.parse_buffer(data) or []
             except Exception:  # pymavlink raises for some malformed input even when robust
                 self.counts["bad"] += 1
-                self.mav = self._fresh_parser()
+                self.parser = self._fresh_parser()
                 continue
+            if len(parser.buf) > parser.buf_index:  # a frame cut short at the end of the datagram
+                self.counts["bad"] += 1
             for msg in msgs:
                 if msg.get_type() == "BAD_DATA":
                     self.counts["bad"] += 1
@@ -121,7 +166,6 @@ class Link:
     def _fresh_parser(self) -> mavlink.MAVLink:
         mav = mavlink.MAVLink(None, srcSystem=self.sysid, srcComponent=AUTOPILOT_COMPONENT)
         mav.robust_parsing = True
-        mav.seq = self.mav.seq
         return mav
 
     def _learn(self, addr: Address) -> None:

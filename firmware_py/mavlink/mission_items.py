@@ -4,6 +4,8 @@ Supported commands (params in MAVLink units; NaN in an optional param means "veh
   16 NAV_WAYPOINT        p1 hold time s (>= 0), p2 acceptance radius m (>= 0; 0 = default), p4 yaw deg (NaN = keep)
   19 NAV_LOITER_TIME     p1 loiter time s (required, >= 0)
   20 NAV_RETURN_TO_LAUNCH (no position)
+  93 NAV_DELAY           p1 delay s (required, >= 0; -1 = by time of day, not supported) (no position: hold there);
+                         MAVSDK sends a mission item's loiter time as this
   21 NAV_LAND            p4 yaw deg; global frames: lat = lon = 0 (or NaN in MISSION_ITEM) = at the current position
   22 NAV_TAKEOFF         p4 yaw deg; horizontal position optional as for NAV_LAND
   178 DO_CHANGE_SPEED    p2 speed m/s (required, >= 0, or -1 no change, -2 default) (no position)
@@ -49,6 +51,7 @@ class MissionKind(StrEnum):
 
     WAYPOINT = "waypoint"
     LOITER_TIME = "loiter_time"
+    DELAY = "delay"
     RETURN_TO_LAUNCH = "return_to_launch"
     LAND = "land"
     TAKEOFF = "takeoff"
@@ -69,6 +72,7 @@ _RULES = {
     mavlink.MAV_CMD_NAV_WAYPOINT: _Rules(MissionKind.WAYPOINT, True, nonnegative=(1, 2)),
     mavlink.MAV_CMD_NAV_LOITER_TIME: _Rules(MissionKind.LOITER_TIME, True, required=(1,), nonnegative=(1,)),
     mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH: _Rules(MissionKind.RETURN_TO_LAUNCH, False),
+    mavlink.MAV_CMD_NAV_DELAY: _Rules(MissionKind.DELAY, False, required=(1,), nonnegative=(1,)),
     mavlink.MAV_CMD_NAV_LAND: _Rules(MissionKind.LAND, True, horizontal_optional=True),
     mavlink.MAV_CMD_NAV_TAKEOFF: _Rules(MissionKind.TAKEOFF, True, horizontal_optional=True),
     mavlink.MAV_CMD_DO_CHANGE_SPEED: _Rules(
@@ -114,7 +118,8 @@ class MissionItem:
     @property
     def hold_time_s(self) -> float:
         """Waypoint hold / loiter time, s (0 for other kinds or when not given)."""
-        value = self.params[0] if self.kind in (MissionKind.WAYPOINT, MissionKind.LOITER_TIME) else 0.0
+        timed = (MissionKind.WAYPOINT, MissionKind.LOITER_TIME, MissionKind.DELAY)
+        value = self.params[0] if self.kind in timed else 0.0
         return 0.0 if math.isnan(value) else value
 
     @property

@@ -10,6 +10,7 @@ from firmware_py.navigator import NavItem, NavKind
 _KINDS = {
     MissionKind.WAYPOINT: NavKind.WAYPOINT,
     MissionKind.LOITER_TIME: NavKind.LOITER,
+    MissionKind.DELAY: NavKind.LOITER,  # no position: hold where the vehicle is
     MissionKind.RETURN_TO_LAUNCH: NavKind.RETURN,
     MissionKind.LAND: NavKind.LAND,
     MissionKind.TAKEOFF: NavKind.TAKEOFF,

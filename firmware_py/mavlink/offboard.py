@@ -3,7 +3,8 @@
 type_mask bits (MAVLink POSITION_TARGET_TYPEMASK): 1, 2, 4 ignore x, y, z; 8, 16, 32 ignore vx, vy, vz;
 accelerations, yaw and yaw rate are not used (yaw is given up after a failure anyway). A setpoint whose used
 fields are not finite, or in a frame other than LOCAL_NED / GLOBAL(_RELATIVE_ALT)_INT, is refused.
-The stream counts as live ("above 2 Hz") while at least 2 setpoints arrived in the last second of wall time.
+The stream counts as live while a setpoint arrived in the last 0.5 s of wall time (a 2 Hz stream). MAVSDK switches
+to OFFBOARD about a millisecond after its first setpoints, so a rate measured over several of them would refuse it.
 """
 
 from __future__ import annotations
@@ -29,8 +30,7 @@ class SetpointError(ValueError):
     pass
 
 
-def decode_setpoint(msg: mavlink.MAVLink_message, home: Home, home_world: np.ndarray,
-                    ground_z_m: float) -> Setpoint:
+def decode_setpoint(msg: mavlink.MAVLink_message, home: Home, ground_z_m: float) -> Setpoint:
     """(position m, velocity m/s), world frame; either may be None (ignored by type_mask)."""
     mask = msg.type_mask
     if msg.get_type() == "SET_POSITION_TARGET_LOCAL_NED":
@@ -38,7 +38,7 @@ def decode_setpoint(msg: mavlink.MAVLink_message, home: Home, home_world: np.nda
             raise SetpointError(f"frame {msg.coordinate_frame} not supported (use MAV_FRAME_LOCAL_NED)")
         ned = (msg.x, msg.y, msg.z)
         position = None if mask & IGNORE_POSITION == IGNORE_POSITION else np.array(
-            [home_world[0] + ned[0], home_world[1] - ned[1], ground_z_m - ned[2]])
+            [ned[0], -ned[1], ground_z_m - ned[2]])  # local NED about the fixed origin (see telemetry.local_ned)
     else:
         relative = _RELATIVE.get(msg.coordinate_frame)
         if relative is None:
@@ -70,6 +70,4 @@ class SetpointRate:
         self._times.append(time.monotonic())
 
     def live(self) -> bool:
-        now = time.monotonic()
-        recent = [t for t in self._times if now - t <= 1.0]
-        return len(recent) >= 2 and now - recent[-1] <= 0.5
+        return bool(self._times) and time.monotonic() - self._times[-1] <= 0.5

@@ -10,7 +10,16 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from firmware_py.mavlink.link import mavlink
-from firmware_py.mavlink.params import ParamError, ParamSpec, ParamStore, Value, decode_value, encode_value, spec_for
+from firmware_py.mavlink.params import (
+    ParamError,
+    ParamSpec,
+    ParamStore,
+    Value,
+    decode_value,
+    encode_value,
+    find_spec,
+    spec_for,
+)
 
 Send = Callable[[mavlink.MAVLink_message], None]
 Warn = Callable[[str], None]
@@ -28,11 +37,15 @@ def handle_param_message(msg: mavlink.MAVLink_message, store: ParamStore, send: 
         for spec, value in store:
             send(param_value(store, spec, value))
     elif kind == "PARAM_REQUEST_READ":
-        try:
-            spec, value = (store.by_index(msg.param_index) if msg.param_index >= 0
-                           else (spec_for(_name(msg.param_id)), store.get(_name(msg.param_id))))
-        except ParamError:
-            return True
+        if msg.param_index >= 0:
+            if msg.param_index >= store.count:
+                return True
+            spec, value = store.by_index(msg.param_index)
+        else:
+            spec = find_spec(_name(msg.param_id))
+            if spec is None:
+                return True  # unknown: no answer, as PX4 (and no "did you mean" search per request)
+            value = store.get(spec.name)
         send(param_value(store, spec, value))
     elif kind == "PARAM_SET":
         name = _name(msg.param_id)

@@ -134,6 +134,12 @@ PARAMETERS: tuple[ParamSpec, ...] = (
 _INDEX = {spec.name: i for i, spec in enumerate(PARAMETERS)}
 
 
+def find_spec(name: str) -> ParamSpec | None:
+    """The spec named ``name`` (trailing NULs ignored), or None: cheap, for lookups a flood may repeat."""
+    index = _INDEX.get(name.rstrip("\x00"))
+    return None if index is None else PARAMETERS[index]
+
+
 def spec_for(name: str) -> ParamSpec:
     """The spec named ``name`` (trailing NULs of a raw param_id ignored); ParamError if there is none."""
     index = _INDEX.get(name.rstrip("\x00"))
@@ -154,8 +160,11 @@ def encode_value(spec: ParamSpec, value: Value) -> float:
 
 def decode_value(spec: ParamSpec, wire_value: float, wire_type: int) -> Value:
     """The validated value a PARAM_SET carries: bytes reinterpreted when the client says INT32, otherwise the float
-    taken at face value (an integral float is accepted for an INT32 parameter). ParamError if refused."""
+    taken at face value (an integral float is accepted for an INT32 parameter). ParamError if refused, also for an
+    INT32 set of a REAL32 parameter (PX4: "param types mismatch"; MAVSDK reports WRONG_TYPE, so nothing may change)."""
     if wire_type == ParamType.INT32:
+        if spec.type is ParamType.REAL32:
+            raise ParamError(f"{spec.name} is a REAL32 parameter: the set was sent as INT32 (types mismatch)")
         return spec.validate(struct.unpack("<i", struct.pack("<f", wire_value))[0])
     return spec.validate(float(wire_value))
 

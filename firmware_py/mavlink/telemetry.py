@@ -1,7 +1,8 @@
 """Telemetry: the messages fcsim streams, built from a VehicleState, and the table of their rates.
 
-Frames at this edge: NED (north, east, down) and body FRD, as MAVLink wants; the local origin is home on the
-ground (z = 0 standing there), the global position is home's latitude/longitude/altitude plus that offset.
+Frames at this edge: NED (north, east, down) and body FRD, as MAVLink wants; the local origin is the boot position
+on the ground (z = 0 standing there; it does not move when home does, at each arming); the global position is that
+origin's latitude/longitude/altitude (--home) plus the offset.
 time_boot_ms is sim time. Streams run on sim time, so at --speed N they come N times as often per wall second.
 """
 
@@ -69,8 +70,9 @@ def ned(world: np.ndarray) -> tuple[float, float, float]:
 
 
 def local_ned(state: VehicleState, world: np.ndarray) -> tuple[float, float, float]:
-    """A world position as local NED about home on the ground (m)."""
-    return float(world[0] - state.home[0]), float(-(world[1] - state.home[1])), float(-(world[2] - state.ground_z_m))
+    """A world position as local NED (m) about the fixed local origin: where the vehicle stood at boot, on the
+    ground (PX4's EKF origin). Home (where it armed) may move; this origin does not."""
+    return float(world[0]), float(-world[1]), float(-(world[2] - state.ground_z_m))
 
 
 def quat_ned_frd(q_world_flu: np.ndarray) -> tuple[float, float, float, float]:
@@ -235,13 +237,13 @@ def mission_current(state: VehicleState, ctx: TelemetryContext) -> S.MAVLink_mes
         mission_state = S.MISSION_STATE_NO_MISSION
     elif state.mode is FlightMode.MISSION:
         mission_state = S.MISSION_STATE_ACTIVE
-    elif state.mission_index >= total:
+    elif state.mission_seq >= total:
         mission_state = S.MISSION_STATE_COMPLETE
     else:
-        mission_state = S.MISSION_STATE_NOT_STARTED if state.mission_index <= 0 else S.MISSION_STATE_PAUSED
-    seq = max(0, min(state.mission_index, total))
+        mission_state = S.MISSION_STATE_NOT_STARTED if state.mission_seq <= 0 else S.MISSION_STATE_PAUSED
+    seq = max(0, min(state.mission_seq, total))
     mode = 1 if state.mode is FlightMode.MISSION else 0
-    return S.MAVLink_mission_current_message(seq, total, mission_state, mode)
+    return S.MAVLink_mission_current_message(seq, total or 0xFFFF, mission_state, mode)  # empty: UINT16_MAX (PX4)
 
 
 def position_target_local_ned(state: VehicleState, ctx: TelemetryContext) -> S.MAVLink_message:
@@ -281,14 +283,25 @@ BUILDERS: dict[str, Callable[[VehicleState, TelemetryContext], S.MAVLink_message
 
 class EscStatus(S.MAVLink_message):
     """ESC_STATUS (291): pymavlink 2.4.50's common dialect predates it, so it is defined here from common.xml
-    (fields in wire order: time_usec uint64, rpm int32[4], voltage float[4], current float[4], index uint8)."""
+    (fields in wire order: time_usec uint64, rpm int32[4], voltage float[4], current float[4], index uint8), as
+    mavgen generates it. A pymavlink client decodes it after `dialect.mavlink_map[291] = EscStatus`."""
 
     id = 291
     msgname = "ESC_STATUS"
     fieldnames = ["index", "time_usec", "rpm", "voltage", "current"]
     ordered_fieldnames = ["time_usec", "rpm", "voltage", "current", "index"]
+    fieldtypes = ["uint8_t", "uint64_t", "int32_t", "float", "float"]
+    fielddisplays_by_name: dict[str, str] = {}
+    fieldenums_by_name: dict[str, str] = {}
+    fieldunits_by_name = {"time_usec": "us", "rpm": "rpm", "voltage": "V", "current": "A"}
+    native_format = bytearray(b"<QiffB")
+    orders = [4, 0, 1, 2, 3]
+    lengths = [1, 4, 4, 4, 1]
+    array_lengths = [0, 4, 4, 4, 0]
     crc_extra = 10
     unpacker = struct.Struct("<Q4i4f4fB")
+    instance_field = None
+    instance_offset = -1
 
     def __init__(self, index: int, time_usec: int, rpm: list[int], voltage: list[float], current: list[float]):
         S.MAVLink_message.__init__(self, EscStatus.id, EscStatus.msgname)

@@ -1,0 +1,191 @@
+"""The pymavlink ground-control scripts (gcs_scripts/*), each run end to end as a subprocess against a real fcsim
+instance (fcsim.testing.start_sitl), checking exit codes and the figures they print.
+
+One instance (lockstep, speed 4, LQI) serves the module: the scores do not depend on the wall clock (the paper
+flight scores 0.136 m^2 at speed 2, 4 and max alike) and starting an instance costs 6-10 s. Before each test
+`vehicle` puts it back on the ground, disarmed, with every rotor working and failure injection allowed, so a test
+that fails leaves nothing behind for the next.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from fcsim.testing import RunningSitl, free_udp_port, start_sitl
+from firmware_py.mavlink.px4_modes import Px4Mode
+from gcs_scripts.client import EXIT_ERROR, EXIT_OK, connect
+
+ROOT = Path(__file__).resolve().parents[1]
+SPEED = "4"
+
+
+def run_script(name: str, *args: str, timeout: float = 120.0) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", f"gcs_scripts.{name}", *args], cwd=ROOT, capture_output=True,
+                          text=True, timeout=timeout, env={**os.environ, "OPENBLAS_NUM_THREADS": "1"})
+
+
+def spawn(name: str, *args: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", f"gcs_scripts.{name}", *args], cwd=ROOT, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            env={**os.environ, "OPENBLAS_NUM_THREADS": "1"})
+
+
+def explain(result: subprocess.CompletedProcess) -> str:
+    return f"exit {result.returncode}\nstdout:\n{result.stdout}\nstderr:\n{result.stderr}"
+
+
+@pytest.fixture(scope="module")
+def sitl() -> Iterator[RunningSitl]:
+    with start_sitl(speed=SPEED, controller="lqi") as running:
+        yield running
+
+
+def _on_the_ground(sitl: RunningSitl) -> RunningSitl:
+    """The instance on the ground, disarmed, every rotor working, SYS_FAILURE_EN 1, mode LOITER."""
+    with connect(sitl.pymavlink_url, timeout=10.0, sysid=sitl.sysid) as v:
+        v.wait_message("LOCAL_POSITION_NED", 5.0)
+        if v.armed:
+            if v.height_m > 0.1:
+                v.land()
+            v.wait_disarmed(60.0)
+        v.param_set("SYS_FAILURE_EN", 1)
+        v.inject_failure(0, off=False)
+        v.set_mode(Px4Mode.LOITER)  # arming in AUTO.MISSION would fly the stored mission again
+    return sitl
+
+
+@pytest.fixture
+def vehicle(sitl: RunningSitl) -> RunningSitl:
+    return _on_the_ground(sitl)
+
+
+@pytest.fixture(scope="module")
+def mpc_sitl() -> Iterator[RunningSitl]:
+    with start_sitl(speed=SPEED, controller="mpc") as running:
+        yield running
+
+
+# Both cases and both controllers are covered by two flights (the four pairs are measured in
+# benchmarks/RESULTS.md: `python -m gcs_scripts.fly_paper --case C --json` against `fcsim sitl --controller K`).
+@pytest.mark.parametrize(("case", "controller"), [(1, "lqi"), (2, "mpc")])
+def test_fly_paper_reproduces_the_in_process_score(case: int, controller: str, request) -> None:
+    """Acceptance 2: the paper's scenario over MAVLink, scored from telemetry alone, within 10 % of in-process."""
+    from fcsim.metrics import score
+    from fcsim.runner import run_scenario
+
+    instance = _on_the_ground(request.getfixturevalue("sitl" if controller == "lqi" else "mpc_sitl"))
+    result = run_script("fly_paper", "--connect", instance.pymavlink_url, "--case", str(case), "--json")
+    assert result.returncode == EXIT_OK, explain(result)
+    flown = json.loads(result.stdout)
+    reference = score(run_scenario(f"paper-case{case}", controller=controller).log)
+    assert flown["samples"] == reference.samples == 2501 and flown["complete"]
+    assert flown["mse3_m2"] == pytest.approx(reference.mse3, rel=0.10), (flown, reference.mse3)
+    for axis in "xyz":  # each axis within 0.01 m^2 of in-process (the x step carries most of the score)
+        assert abs(flown[f"mse_{axis}_m2"] - getattr(reference, f"mse_{axis}")) < 0.01, (axis, flown)
+    assert flown["verdict"] == "PASS" and flown["disarmed"]
+    assert 0.0 < flown["max_deviation_after_failure_m"] < 0.5
+    assert flown["telemetry_rate_hz"] > 80.0  # SET_MESSAGE_INTERVAL 100 Hz was honoured
+    lost = "rotor 4" if case == 1 else "rotor 2"
+    assert any(lost in text for text in flown["failure_texts"]), flown["failure_texts"]
+    for name, when in (("failure", 1.0), ("north", 8.0), ("low", 16.0), ("land", 25.0)):
+        assert when - 1e-6 <= flown["events_s"][name] < when + 0.05, flown["events_s"]  # 1e-6: float sums
+
+
+def test_inject_failure_denied_when_disabled(vehicle: RunningSitl) -> None:
+    with connect(vehicle.pymavlink_url, timeout=10.0, sysid=vehicle.sysid) as v:
+        assert v.param_set("SYS_FAILURE_EN", 0) == 0
+    result = run_script("inject_failure", "--connect", vehicle.pymavlink_url, "4")
+    assert result.returncode == EXIT_ERROR, explain(result)
+    assert "COMMAND_ACK INJECT_FAILURE: DENIED" in result.stdout, explain(result)
+    assert "refused" in result.stderr and "DENIED" in result.stderr
+
+
+def test_inject_failure_in_hover_holds_position(vehicle: RunningSitl) -> None:
+    with connect(vehicle.pymavlink_url, timeout=10.0, sysid=vehicle.sysid) as v:
+        v.wait_message("LOCAL_POSITION_NED", 5.0)
+        north, east, _ = v.position_ned()  # where an earlier test landed (local NED's origin does not move)
+        v.arm()
+        v.takeoff(1.5)
+        v.wait_settled((north, east, -1.5), tolerance_m=0.1, speed_m_s=0.1, hold_s=0.5, timeout=30.0)
+    result = run_script("inject_failure", "--connect", vehicle.pymavlink_url, "4", "--watch", "7",
+                        "--hold-within", "0.3", "--json")
+    assert result.returncode == EXIT_OK, explain(result)
+    out = json.loads(result.stdout)
+    assert out["result"] == "ACCEPTED" and out["system_status"] in ("CRITICAL", "EMERGENCY"), out
+    assert any("rotor 4" in t for t in out["statustexts"]), out
+    assert out["max_distance_m"] < 0.3
+
+
+def test_fly_mission_square_flies_and_lands(vehicle: RunningSitl) -> None:
+    with connect(vehicle.pymavlink_url, timeout=10.0, sysid=vehicle.sysid) as v:
+        v.wait_message("LOCAL_POSITION_NED", 5.0)
+        start = v.position_ned()
+    result = run_script("fly_mission", "--connect", vehicle.pymavlink_url, "--size", "1.5", "--height", "1.5",
+                        "--json")
+    assert result.returncode == EXIT_OK, explain(result)
+    out = json.loads(result.stdout)
+    assert out["items"] == 6 and out["missing"] == [] and out["disarmed"], out
+    assert set(out["reached"]) >= {0, 1, 2, 3, 4}, out  # takeoff and the four corners
+    north, east, down = out["final_position_ned_m"]
+    assert abs(north - start[0]) < 0.2 and abs(east - start[1]) < 0.2 and abs(down) < 0.1, out  # back at the start
+    assert "MISSION_ITEM_REACHED 4" in result.stderr
+
+
+def test_record_then_plot(vehicle: RunningSitl, tmp_path: Path) -> None:
+    csv_path = tmp_path / "flight.csv"
+    recorder = spawn("record", "--connect", vehicle.pymavlink_url, "--output", str(csv_path))
+    try:
+        assert recorder.stderr is not None
+        line = recorder.stderr.readline()
+        while line and "recording to" not in line:
+            line = recorder.stderr.readline()
+        assert line, "record ended before it started recording"
+        with connect(vehicle.gcs_url, timeout=10.0, sysid=vehicle.sysid) as v:  # the GCS link: API port is taken
+            v.arm()
+            v.takeoff(1.0)
+            v.wait_height(1.0, 0.1, 30.0)
+            v.inject_failure(4)
+            v.wait_time(v.time_s + 1.0)
+            v.land()
+            v.wait_disarmed(60.0)
+        recorder.send_signal(signal.SIGINT)  # record stops on Ctrl-C
+        out, err = recorder.communicate(timeout=30)
+    finally:
+        recorder.kill()
+    assert recorder.returncode == EXIT_OK, f"{out}\n{err}"
+    path, rows, _ = out.split()
+    assert Path(path) == csv_path and int(rows) > 200  # takeoff, failure, landing: > 4 vehicle s at 50 Hz
+    lines = csv_path.read_text().splitlines()
+    assert lines[0].split(",")[:4] == ["time_s", "north_m", "east_m", "down_m"]
+    assert len([x for x in lines if not x.startswith("#")]) == int(rows) + 1
+    assert any(x.startswith("# STATUSTEXT") and "rotor 4" in x for x in lines), lines[:5]
+
+    plotted = run_script("plot_flight", str(csv_path))
+    assert plotted.returncode == EXIT_OK, explain(plotted)
+    png = Path(plotted.stdout.strip())
+    assert png == csv_path.with_suffix(".png") and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "failure marker" in plotted.stderr and "0 failure marker" not in plotted.stderr, plotted.stderr
+
+
+def test_bad_arguments_exit_2_with_a_clear_message(tmp_path: Path) -> None:
+    quiet = f"udpin:127.0.0.1:{free_udp_port()}"
+    cases = [
+        (("inject_failure", "7"), "rotor must be 1-4"),
+        (("fly_paper", "--case", "3"), "invalid choice"),
+        (("fly_mission", "--connect", "udpin:no-such-host.invalid:14540"), "cannot open connection"),
+        (("record", "--connect", quiet, "--timeout", "1"), "no autopilot heartbeat"),
+        (("plot_flight", str(tmp_path / "missing.csv")), "cannot read"),
+    ]
+    procs = [(spawn(*args), args, message) for args, message in cases]
+    for proc, args, message in procs:
+        out, err = proc.communicate(timeout=60)
+        assert proc.returncode == EXIT_ERROR, (args, proc.returncode, out, err)
+        assert message in err, (args, err)
