@@ -7,19 +7,17 @@ from __future__ import annotations
 import json
 import math
 import socket
-import subprocess
-import sys
 import time
 
 import pytest
+from mavlink_helpers import ACK_LIMIT_S, timed_ack
 
 from fcsim.testing import start_sitl
 from firmware_py.mavlink.px4_modes import Px4Mode
 from firmware_py.mavlink.telemetry import EscStatus
-from gcs_scripts.client import M, Vehicle, VehicleError, connect
+from gcs_scripts.client import M, VehicleError, connect
 
 M.mavlink_map.setdefault(EscStatus.id, EscStatus)  # pymavlink 2.4.50 predates ESC_STATUS
-ACK_LIMIT_S = 0.5
 
 
 @pytest.fixture(scope="module")
@@ -33,14 +31,6 @@ def ground_sitl():
 def vehicle(ground_sitl):
     with connect(ground_sitl.pymavlink_url, sysid=ground_sitl.sysid) as v:
         yield v
-
-
-def timed_ack(v: Vehicle, command: int, *params: float) -> tuple[int, float]:
-    p = list(params) + [0.0] * (7 - len(params))
-    sent = time.monotonic()
-    v.conn.mav.command_long_send(v.sysid, 1, command, 0, *p)
-    ack = v.wait_message("COMMAND_ACK", 2.0, lambda m: m.command == command)
-    return ack.result, time.monotonic() - sent
 
 
 def test_identity_and_heartbeat(vehicle, ground_sitl):
@@ -206,40 +196,6 @@ def test_parameters_survive_a_restart_and_a_corrupted_file_is_replaced(tmp_path)
         assert v.param_get("SYS_FAILURE_EN") == 1  # the default again
         assert "parameters:" in sitl.output()
     assert list(tmp_path.glob("params.json.corrupt-*"))
-
-
-def test_a_flood_of_mavlink_does_not_disturb_a_real_time_flight_after_a_failure():
-    """>= 5,000 datagrams/s, valid and garbage, on the API port while flying on three rotors in real time:
-    telemetry flows, commands are still answered, the vehicle holds within 0.5 m, and the control loop keeps
-    most deadlines. The issue asks for <= 1 % overruns; with the endpoint a thread of the same interpreter this
-    measures 1.0-2.5 % (0.3 % without the flood), so the bound here is a regression guard at 3 % (the fix is the
-    endpoint in a process of its own; see benchmarks/RESULTS.md)."""
-    with start_sitl(extra=("--realtime",)) as sitl, connect(sitl.pymavlink_url, sysid=sitl.sysid) as v:
-        v.arm()
-        v.takeoff(2.0)
-        v.wait_height(2.0, 0.1, 30)
-        v.inject_failure(4)
-        v.wait_time(v.time_s + 5.0)  # the recovery transient is over
-        hold = v.position_ned()
-        flood = subprocess.Popen([sys.executable, "-m", "gcs_scripts.flood", "--target",
-                                  f"127.0.0.1:{14580 + sitl.instance}", "--sysid", str(sitl.sysid), "--rate", "6000",
-                                  "--duration", "8"], stdout=subprocess.PIPE, text=True)
-        worst, samples, started = 0.0, 0, v.time_s
-        while flood.poll() is None:
-            v.pump(0.05)
-            if "LOCAL_POSITION_NED" in v.latest and v.time_s > started:
-                worst = max(worst, math.dist(hold, v.position_ned()))
-                samples += 1
-        sent = json.loads(flood.stdout.read())
-        assert sent["rate_per_s"] >= 5000, sent
-        assert samples > 100 and v.time_s - started > 6.0  # telemetry kept flowing
-        assert worst < 0.5, worst
-        result, delay = timed_ack(v, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
-        assert result == M.MAV_RESULT_ACCEPTED and delay <= ACK_LIMIT_S
-        sitl.stop()
-        stats = json.loads(next(line for line in sitl.output().splitlines() if line.startswith("fc stats:"))[9:])
-    assert stats["overrun_fraction"] <= 0.03, stats
-    assert stats["mavlink"]["api_bad"] > 10000 and stats["mavlink"]["api_valid"] > 10000, stats["mavlink"]
 
 
 def test_offboard_and_its_loss_then_data_link_loss_failsafes():
