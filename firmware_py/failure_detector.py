@@ -67,14 +67,15 @@ class FailureDetector:
         self._prev_rate: np.ndarray | None = None
         self._evidence_s = np.zeros(4)
         self._blend = dt / (FILTER_TIME_S + dt)
+        self._known_lost: frozenset[int] = frozenset()
+        self._alive = np.ones(4, dtype=bool)
 
-    def warm_up(self) -> None:
-        """Run the compiled residual once (boot time), so the first judged tick in flight loads nothing."""
-        for writable in (True, False):  # frames decoded off the wire are read-only views: another compiled variant
-            z = np.zeros(3) if writable else np.frombuffer(bytes(24))
-            self._prev_rate = np.zeros(3)
-            self.update(z, z, frozenset(), True)
-        self.reset()
+    def _alive_mask(self, known_lost: frozenset[int]) -> np.ndarray:
+        """Rotors still believed to carry a propeller, as the residual wants them (rebuilt only on a change)."""
+        if known_lost != self._known_lost:
+            self._known_lost = known_lost
+            self._alive = np.array([(i + 1) not in known_lost for i in range(4)])
+        return self._alive
 
     def reset(self) -> None:
         self._prev_rate = None
@@ -86,7 +87,7 @@ class FailureDetector:
         """After a tick's sensor frame, before its command: rotors (1-based) newly found lost."""
         found: set[int] = set()
         if judging and self._prev_rate is not None:
-            alive = np.array([(i + 1) not in known_lost for i in range(4)])
+            alive = self._alive_mask(known_lost)
             _missing_thrust(rate, self._prev_rate, specific_force, self.f_pred, alive, self.dt, self.J, self.D,
                             self.D_inv,
                             self.a.propeller_inertia_zz_kg_m2, self.a.thrust_coefficient_n_s2, self.a.yaw_drag_n_m_s,

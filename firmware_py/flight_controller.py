@@ -87,8 +87,6 @@ class FlightController:
     def prepare(self) -> None:
         """Design the reduced-attitude controllers of every survivable failure now (boot time), so a failure in
         flight costs no design time: a real-time loop cannot stop for it. In-process runs may skip this."""
-        if self.detector is not None:
-            self.detector.warm_up()
         self._warm_up_flight()
         for failed in ((1,), (2,), (3,), (4,), (1, 3), (2, 4)):
             try:
@@ -102,25 +100,22 @@ class FlightController:
                 ctrl.step(np.eye(3), np.zeros(3), hover_force, phase)
 
     def _warm_up_flight(self) -> None:
-        """Fly a throwaway copy of this controller for a few ticks on frames decoded from the wire (read-only
-        arrays, as in SITL): numba compiles a variant per array kind, and a compile in flight would stall the loop
-        (and the MAVLink thread with it) for seconds on a machine whose cache is cold."""
-        from firmware_py import wire  # the wire format is the firmware's own; imported here to keep start-up light
-
+        """Fly a throwaway copy of this controller for a few ticks (take-off, hover, a rotor lost), so every
+        compiled function of the nominal path and of the failure detector is loaded, or on a cold cache compiled,
+        now: a compile in flight would stall the loop (and the MAVLink thread with it) for seconds."""
         twin = FlightController(self.airframe, self.settings)
-        hover = self.airframe.weight_n / 4
-        for k, (z, failed) in enumerate(((self.commander.ground_z_m, None), (2.0, None), (2.0, 4), (2.0, 4))):
-            state = SensorFrame(k, 0.002 * k, np.array([0.0, 0.0, z]), np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]),
-                                np.zeros(3), np.array([0.0, 0.0, 9.81]), np.full(4, self.airframe.rotor_speed(hover)))
-            frame = wire.decode_sensors(wire.encode_sensors(state))
+        speeds = np.full(4, self.airframe.rotor_speed(self.airframe.weight_n / 4))
+        for k, z in enumerate((self.commander.ground_z_m, 2.0, 2.0, 2.0)):
+            frame = SensorFrame(k, 0.002 * k, np.array([0.0, 0.0, z]), np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]),
+                                np.zeros(3), np.array([0.0, 0.0, 9.81]), speeds)
             if k == 0:
                 twin.last_position = frame.position_m
                 twin.arm()
                 twin.takeoff(1.0)
             elif k == 1:
                 twin.start_in_flight(frame.position_m)
-            elif failed is not None and not twin.supervisor.failed:
-                twin.report_failure({failed})
+            elif k == 2:
+                twin.report_failure({4})
             twin.step(frame)
 
     # --- command API ------------------------------------------------------------------------------------

@@ -99,9 +99,15 @@ def encode_sensors(frame: SensorFrame) -> bytes:
     return _header(Kind.SENSORS, frame.seq) + _TIME.pack(frame.time_s) + arrays.astype("<f8").tobytes()
 
 
+def _doubles(body: memoryview, count: int = -1) -> np.ndarray:
+    """The body's doubles as an ordinary (writable) array: a read-only view of the payload would be another array
+    type to numba, compiled (and cached) a second time, and on a cold cache compiled in the middle of a flight."""
+    return np.frombuffer(body, dtype="<f8", count=count).copy()
+
+
 def decode_sensors(payload: bytes) -> SensorFrame:
     seq, body = _body(payload, Kind.SENSORS, _SENSORS.size)
-    v = np.frombuffer(body, dtype="<f8")
+    v = _doubles(body)
     if not np.isfinite(v.sum()):
         raise WireError("SENSORS: non-finite values")
     return SensorFrame(seq, float(v[0]), v[1:4], v[4:7], v[7:11], v[11:14], v[14:17], v[17:21])
@@ -116,7 +122,7 @@ def encode_actuators(frame: ActuatorFrame, time_s: float) -> bytes:
 def decode_actuators(payload: bytes) -> tuple[ActuatorFrame, float]:
     """(frame, sim time of the sensor frame it answers). Non-finite thrust commands are rejected."""
     seq, body = _body(payload, Kind.ACTUATORS, _ACTUATORS.size)
-    v = np.frombuffer(body, dtype="<f8", count=_ACTUATOR_DOUBLES)
+    v = _doubles(body, _ACTUATOR_DOUBLES)
     if not np.isfinite(v[1:5].sum()):
         raise WireError("ACTUATORS: non-finite thrust command")
     armed, flying, mode, configuration = body[8 * _ACTUATOR_DOUBLES :]

@@ -312,8 +312,7 @@ class Autopilot:
             if action == "hold":
                 self.fc.hold()
             elif action == "return":
-                c.return_height_m = float(self.params.get("RTL_RETURN_ALT"))
-                self.fc.return_to_launch()
+                self._do_return()
             elif action == "land":
                 if not c.landing:
                     self.fc.land()

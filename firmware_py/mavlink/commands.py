@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from firmware_py.mavlink.bridge import Bridge, Request
-from firmware_py.mavlink.geo import Home, world_from_global
+from firmware_py.mavlink.geo import GLOBAL_FRAMES, Home, world_from_global
 from firmware_py.mavlink.link import Address, Link, mavlink
 from firmware_py.mavlink.px4_modes import Px4Mode
 
@@ -33,8 +33,6 @@ ACK_DEADLINE_S = 0.4
 ANSWER_CACHE_S = 3.0
 FORCE_MAGIC = 21196
 MOTOR_UNIT = 101
-GLOBAL_FRAMES = {S.MAV_FRAME_GLOBAL: False, S.MAV_FRAME_GLOBAL_INT: False,
-                 S.MAV_FRAME_GLOBAL_RELATIVE_ALT: True, S.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: True}
 
 
 @dataclass(frozen=True)

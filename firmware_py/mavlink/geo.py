@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
 
 WGS84_A_M = 6378137.0  # semi-major axis, m
 WGS84_F = 1.0 / 298.257223563  # flattening
@@ -39,6 +40,13 @@ class Home:
         if not (-90.0 < self.lat_deg < 90.0 and -180.0 <= self.lon_deg <= 180.0):
             raise ValueError(f"home latitude/longitude out of range: {self}")
 
+
+GLOBAL_FRAMES = {  # the global MAV_FRAMEs -> whether their altitude is relative to home (else AMSL)
+    mavlink.MAV_FRAME_GLOBAL: False,
+    mavlink.MAV_FRAME_GLOBAL_INT: False,
+    mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT: True,
+    mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: True,
+}
 
 DEFAULT_HOME = Home(47.397742, 8.545594, 488.0)
 """PX4 SITL's default home (Zurich Irchel park), which clients and tutorials expect."""

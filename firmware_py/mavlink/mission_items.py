@@ -24,16 +24,17 @@ from typing import NoReturn
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from firmware_py.mavlink.geo import Home, global_from_world, ned_from_world, world_from_global, world_from_ned
+from firmware_py.mavlink.geo import (
+    GLOBAL_FRAMES,
+    Home,
+    global_from_world,
+    ned_from_world,
+    world_from_global,
+    world_from_ned,
+)
 
 MAX_DISTANCE_M = 50_000.0  # farther from home than this is a client error (e.g. lat/lon 0, 0), and the plane is poor
-_GLOBAL_FRAMES = {  # frame -> altitude relative to home
-    mavlink.MAV_FRAME_GLOBAL: False,
-    mavlink.MAV_FRAME_GLOBAL_INT: False,
-    mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT: True,
-    mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: True,
-}
-_POSITION_FRAMES = frozenset(_GLOBAL_FRAMES) | {mavlink.MAV_FRAME_LOCAL_NED}
+_POSITION_FRAMES = frozenset(GLOBAL_FRAMES) | {mavlink.MAV_FRAME_LOCAL_NED}
 _FRAMES = _POSITION_FRAMES | {mavlink.MAV_FRAME_MISSION}
 _INVALID_PARAM = (
     mavlink.MAV_MISSION_INVALID_PARAM1,
@@ -197,7 +198,7 @@ def _position(msg: mavlink.MAVLink_message, home: Home, horizontal_optional: boo
         unset = horizontal_optional and (lat == lon == 0.0 or (math.isnan(lat) and math.isnan(lon)))
         if unset:
             lat, lon = home.lat_deg, home.lon_deg
-        xyz = world_from_global(home, _checked(5, lat, 90.0), _checked(6, lon, 180.0), z, _GLOBAL_FRAMES[msg.frame])
+        xyz = world_from_global(home, _checked(5, lat, 90.0), _checked(6, lon, 180.0), z, GLOBAL_FRAMES[msg.frame])
     if unset:
         return math.nan, math.nan, float(xyz[2])
     if math.hypot(xyz[0], xyz[1]) > MAX_DISTANCE_M:
@@ -216,5 +217,5 @@ def _wire_position(item: MissionItem, home: Home, use_int: bool) -> tuple[float,
     lat, lon, alt_amsl = global_from_world(home, (0.0, 0.0, item.position[2]) if unset else item.position)
     if unset:
         lat = lon = 0.0
-    alt = item.position[2] if _GLOBAL_FRAMES[item.frame] else alt_amsl
+    alt = item.position[2] if GLOBAL_FRAMES[item.frame] else alt_amsl
     return (round(lat * 1e7), round(lon * 1e7), alt) if use_int else (lat, lon, alt)

@@ -15,13 +15,11 @@ import time
 
 import numpy as np
 
-from firmware_py.mavlink.geo import Home, world_from_global
+from firmware_py.mavlink.geo import GLOBAL_FRAMES, Home, world_from_global
 from firmware_py.mavlink.link import mavlink
 
 IGNORE_POSITION = 0b111
 IGNORE_VELOCITY = 0b111000
-_RELATIVE = {mavlink.MAV_FRAME_GLOBAL_INT: False, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: True,
-             mavlink.MAV_FRAME_GLOBAL: False, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT: True}
 
 Setpoint = tuple[np.ndarray | None, np.ndarray | None]
 
@@ -40,7 +38,7 @@ def decode_setpoint(msg: mavlink.MAVLink_message, home: Home, ground_z_m: float)
         position = None if mask & IGNORE_POSITION == IGNORE_POSITION else np.array(
             [ned[0], -ned[1], ground_z_m - ned[2]])  # local NED about the fixed origin (see telemetry.local_ned)
     else:
-        relative = _RELATIVE.get(msg.coordinate_frame)
+        relative = GLOBAL_FRAMES.get(msg.coordinate_frame)
         if relative is None:
             raise SetpointError(f"frame {msg.coordinate_frame} not supported (use GLOBAL_INT or GLOBAL_RELATIVE_INT)")
         position = None
