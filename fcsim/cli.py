@@ -12,14 +12,14 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("MPLBACKEND", "Agg")
 
-from fcsim.commands import SUBCOMMANDS  # noqa: E402
-
 
 class CommandError(Exception):
     """A user-facing error: printed as one line, exit status 2."""
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from fcsim.commands import SUBCOMMANDS  # imported here so that `main` sees a Ctrl-C during the imports
+
     parser = argparse.ArgumentParser(
         prog="fcsim",
         description="Fault-tolerant quadrotor SITL: flies on after losing one or two opposing propellers.",
@@ -31,8 +31,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except KeyboardInterrupt:  # Ctrl-C while starting up: nothing ran yet
+        words = list(sys.argv[1:] if argv is None else argv)
+        return 0 if words[:1] == ["sitl"] else 130  # stopping the service is never an error
     try:
         return int(args.run(args) or 0)
     except CommandError as exc:

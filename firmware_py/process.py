@@ -16,11 +16,9 @@ loop executes its requests between two ticks and publishes the vehicle state aft
 from __future__ import annotations
 
 import argparse
-import faulthandler
 import gc
 import json
 import os
-import signal
 import sys
 import time
 from pathlib import Path
@@ -300,7 +298,6 @@ def default_params_path(instance: int) -> Path:
 
 
 def main(argv: list[str] | None = None) -> int:
-    faulthandler.register(signal.SIGUSR1)  # `kill -USR1 <pid>` prints every thread's stack (a hung process)
     args = build_parser().parse_args(argv)
     if args.params is None:
         args.params = default_params_path(args.instance)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import faulthandler
 import os
 import signal
 from collections.abc import Callable
@@ -59,6 +60,7 @@ def serve(proc: ServiceProcess, mode: str, banner: str, log: Callable[[str], Non
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
+    faulthandler.register(signal.SIGUSR1)  # `kill -USR1 <pid>` prints every thread's stack (a hung process)
     log(banner)
     if mode == "realtime":
         log(real_time_priority())

@@ -289,7 +289,7 @@ def test_launcher_names_a_killed_flight_controller_at_once(instances, tmp_path):
     assert code != 0 and "flight controller" in message
     # The launcher polls its children: it stopped the physics process (a clean exit on SIGTERM) before that
     # noticed the silence by itself (PEER_TIMEOUT_S, exit status 3).
-    assert inst.procs["physics"].returncode == 0
+    assert inst.procs["physics"].returncode == 0, errlog.read_text()[-6000:]  # with its stacks if it hung
     assert took < 3.0
     assert not instance_pids(n)
 

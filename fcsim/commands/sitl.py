@@ -52,10 +52,28 @@ def run(args: argparse.Namespace) -> int:
     # cleanly with status 0 at any point, also while the processes are still starting.
     signal.signal(signal.SIGTERM, _interrupt)
     try:
+        _import_quietly()
         return _serve(args)
     except KeyboardInterrupt:
         print("fcsim sitl: stopped", file=sys.stderr)
         return 0
+
+
+def _import_quietly() -> None:
+    """Import the heavy modules with Ctrl-C and SIGTERM held back, then let a pending one through.
+
+    A KeyboardInterrupt raised while a C extension initialises (numpy importing `datetime`) surfaces as an
+    ImportError with a traceback instead of a clean stop. The mask is lifted before any process is spawned
+    (children inherit it).
+    """
+    stops = {signal.SIGINT, signal.SIGTERM}
+    signal.pthread_sigmask(signal.SIG_BLOCK, stops)
+    try:
+        import fcsim.scenarios  # noqa: F401
+        import fcsim.sitl.launcher  # noqa: F401
+        import firmware_py.process  # noqa: F401
+    finally:
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, stops)  # a pending stop raises KeyboardInterrupt here
 
 
 def _serve(args: argparse.Namespace) -> int:

@@ -23,6 +23,7 @@ from firmware_py.script import CommandScript
 from firmware_py.transport import PortInUse, check_port_free, key, zenoh_port
 
 STOP_GRACE_S = 3.0
+STACK_DUMP_S = 0.3  # time given to a process that would not stop to print its stacks before SIGKILL
 
 
 class LaunchError(RuntimeError):
@@ -161,17 +162,25 @@ class Instance:
             time.sleep(0.02)
 
     def stop(self) -> None:
-        """SIGTERM both, SIGKILL what is still running after STOP_GRACE_S."""
+        """SIGTERM both, SIGKILL what is still running after STOP_GRACE_S (after it printed its stacks: a
+        process that does not stop is a bug to be found)."""
         for proc in self.procs.values():
             if proc.poll() is None:
                 proc.send_signal(signal.SIGTERM)
         deadline = time.monotonic() + STOP_GRACE_S
-        for proc in self.procs.values():
+        for name, proc in self.procs.items():
             try:
                 proc.wait(timeout=max(0.0, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+                sys.stderr.write(f"instance {self.config.instance}: the {name} process did not stop within "
+                                 f"{STOP_GRACE_S:g} s; its threads' stacks follow (faulthandler), then SIGKILL\n")
+                with contextlib.suppress(ProcessLookupError):
+                    proc.send_signal(signal.SIGUSR1)
+                with contextlib.suppress(subprocess.TimeoutExpired):
+                    proc.wait(timeout=STACK_DUMP_S)
+                if proc.poll() is None:
+                    proc.kill()
+                    proc.wait()
 
     @property
     def pids(self) -> dict[str, int]:
