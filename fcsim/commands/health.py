@@ -1,0 +1,69 @@
+"""`fcsim health`: is an instance up, its flight controller answering its physics process? (a container's
+HEALTHCHECK).
+
+It joins the instance's zenoh peers as a third peer (connecting to both local ports, as a probe in the tests
+does) and waits for both halves of the lockstep exchange: a sensor frame (fcsim/N/sensors, from the physics
+process) and an actuator frame (fcsim/N/actuators, the flight controller's answer). Exit status 0 if both arrive
+within the timeout, 1 if not (the line printed says which half was missing), 2 for bad arguments.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("health", help="check that an instance's two processes are exchanging frames",
+                       description=__doc__.split("\n\n")[0].replace("\n", " "))
+    p.add_argument("--instance", type=int, default=os.environ.get("FCSIM_INSTANCE", "0"),
+                   help="instance N (default 0) [env FCSIM_INSTANCE]")
+    p.add_argument("--timeout", type=float, default=2.0, help="seconds to wait for both frames (default 2)")
+    p.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    p.set_defaults(run=run)
+
+
+def probe(instance: int, timeout_s: float) -> dict[str, float | None]:
+    """Seconds (wall) until the first sensor and the first actuator frame arrived, None for one that did not
+    arrive within timeout_s (s). The probe's zenoh session connects to 127.0.0.1 at the instance's two ports."""
+    from firmware_py.transport import Inbox, key, open_session, zenoh_port
+
+    started = time.monotonic()
+    arrived: dict[str, float | None] = {"sensors": None, "actuators": None}
+    session = open_session([], [f"tcp/127.0.0.1:{zenoh_port(instance, role)}" for role in ("physics", "fc")])
+    try:
+        inboxes = {topic: Inbox(session, key(instance, topic)) for topic in arrived}
+        deadline = started + timeout_s
+        while None in arrived.values() and time.monotonic() < deadline:
+            for topic, inbox in inboxes.items():
+                if arrived[topic] is None and inbox.get(0.01) is not None:
+                    arrived[topic] = round(time.monotonic() - started, 3)
+    finally:
+        session.close()
+    return arrived
+
+
+def run(args: argparse.Namespace) -> int:
+    from fcsim.cli import CommandError
+
+    if not 0 <= args.instance <= 500:
+        raise CommandError("--instance must be within 0..500")
+    if not 0 < args.timeout <= 600:
+        raise CommandError("--timeout must be within (0, 600] s")
+    try:
+        arrived = probe(args.instance, args.timeout)
+    except Exception as exc:  # zenoh could not even open a session: unhealthy, with the reason
+        arrived, error = {"sensors": None, "actuators": None}, f"{type(exc).__name__}: {exc}"
+    else:
+        error = None
+    healthy = None not in arrived.values()
+    if args.json:
+        print(json.dumps({"instance": args.instance, "healthy": healthy, "first_frame_s": arrived, "error": error}))
+    else:
+        missing = [f"no {t} frame ({'physics' if t == 'sensors' else 'flight controller'})"
+                   for t, s in arrived.items() if s is None]
+        verdict = "healthy" if healthy else "unhealthy: " + ", ".join(missing) + f" within {args.timeout:g} s"
+        print(f"fcsim instance {args.instance}: {verdict}" + (f" ({error})" if error else ""))
+    return 0 if healthy else 1

@@ -1,0 +1,104 @@
+"""`fcsim health` (a container's HEALTHCHECK) and `fcsim sitl --after-failure wait` (the container stays up after
+a process died, so that its health check can say so), and the environment defaults of `fcsim sitl`.
+
+Instances come from fcsim.testing.free_instance (11..39); no process may be left behind.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+from test_sitl import REPO, instance_pids, start_sitl, text, wait_exchanging, wait_for, wait_gone, wait_sitl_up
+
+from fcsim.testing import free_instance
+
+
+def health(instance: int, timeout_s: float = 2.0) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "fcsim.cli", "health", "--instance", str(instance), "--timeout",
+                           str(timeout_s)], cwd=REPO, capture_output=True, text=True, timeout=60)
+
+
+def test_health_turns_unhealthy_when_the_physics_dies_and_the_launcher_waits(tmp_path):
+    n = free_instance()
+    assert not instance_pids(n)
+    proc, out, err = start_sitl(n, tmp_path, "--after-failure", "wait", "--no-mavlink")
+    try:
+        wait_sitl_up(proc, out, err)
+        wait_exchanging(n)
+        ok = health(n)
+        assert ok.returncode == 0, ok.stdout + ok.stderr
+        assert "healthy" in ok.stdout
+        physics = next(pid for pid, cmd in instance_pids(n).items() if "fcsim.sitl.physics_process" in cmd)
+        os.kill(physics, signal.SIGKILL)
+        killed = time.monotonic()
+        wait_for(lambda: "staying up until stopped" in text(err), 10.0, what="the launcher to report and wait")
+        bad = health(n)
+        took = time.monotonic() - killed
+        print(f"\nphysics SIGKILL -> health exit {bad.returncode} after {took:.2f} s: {bad.stdout.strip()!r}")
+        assert bad.returncode == 1, bad.stdout + bad.stderr
+        assert "no sensors frame (physics)" in bad.stdout and "no actuators frame" in bad.stdout
+        assert proc.poll() is None, "the launcher exited although --after-failure wait"
+        left = instance_pids(n)
+        assert list(left) == [proc.pid], f"only the launcher should be left: {left}"  # the fc was stopped
+        assert "the physics process killed by signal 9" in text(err)
+        sent = time.monotonic()
+        proc.send_signal(signal.SIGTERM)
+        code = proc.wait(10)
+        stop_s = time.monotonic() - sent
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    print(f"SIGTERM after the failure: exit {code} after {stop_s:.2f} s")
+    assert code == 1  # the failure is remembered: a clean stop of a healthy service is 0
+    assert stop_s < 5.0
+    assert "Traceback" not in text(err)
+    wait_gone(n, 3.0)
+
+
+def test_health_fails_fast_with_nothing_running():
+    n = free_instance()
+    started = time.monotonic()
+    result = health(n, 0.5)
+    assert result.returncode == 1
+    assert "unhealthy" in result.stdout
+    assert time.monotonic() - started < 30.0
+
+
+def test_sitl_options_default_from_the_environment(tmp_path):
+    """FCSIM_* variables set the defaults (the port map shows them); a command-line argument wins."""
+    n = free_instance()
+    env = {**os.environ, "FCSIM_INSTANCE": str(n), "FCSIM_CONTROLLER": "mpc", "FCSIM_SEED": "7",
+           "FCSIM_MAVLINK_BIND": "127.0.0.1", "FCSIM_API_TARGET": "127.0.0.1:40999", "FCSIM_GCS_TARGET": "bogus:1",
+           "FCSIM_REALTIME": "yes"}
+    args = ["--gcs-target", "127.0.0.1:40998", "--params", str(tmp_path / "params.json")]
+    out = tmp_path / "out"
+    with open(out, "wb") as fo:
+        proc = subprocess.Popen([sys.executable, "-m", "fcsim.cli", "sitl", *args], cwd=REPO, env=env, stdout=fo,
+                                stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+    try:
+        wait_for(lambda: "Ctrl-C stops" in text(out) or proc.poll() is not None, 60.0, what="the port map")
+        port_map = text(out)
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(10) == 0, text(out)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert f"instance {n}: realtime" in port_map and "controller mpc, seed 7" in port_map
+    assert "-> 127.0.0.1:40998" in port_map and "-> 127.0.0.1:40999" in port_map
+    wait_gone(n, 3.0)
+
+
+@pytest.mark.parametrize(("name", "value", "message"), [("FCSIM_REALTIME", "maybe", "FCSIM_REALTIME='maybe'"),
+                                                        ("FCSIM_INSTANCE", "x", "invalid int value")])
+def test_bad_environment_values_are_clear_errors(name, value, message):
+    result = subprocess.run([sys.executable, "-m", "fcsim.cli", "sitl"], cwd=REPO, capture_output=True, text=True,
+                            env={**os.environ, name: value}, timeout=60, stdin=subprocess.DEVNULL)
+    assert result.returncode == 2
+    assert message in result.stderr
