@@ -24,6 +24,7 @@ GCS_LOCAL_BASE = 18570
 API_REMOTE_BASE = 14540
 API_LOCAL_BASE = 14580
 MAX_PEERS = 8
+RESOLVE_EVERY_S = 5.0  # wall s between name resolutions of a link's default target
 MAX_DATAGRAMS_PER_POLL = 256  # a flood cannot keep the endpoint in one link's receive loop
 AUTOPILOT_COMPONENT = 1
 
@@ -105,13 +106,32 @@ class Link:
         self.parser = self._fresh_parser()
         self.peers: dict[Address, float] = {}  # address -> wall time of its last valid message
         self.counts: Counter[str] = Counter()
+        self._resolved: Address | None = None
+        self._resolve_at = 0.0  # monotonic s of the next name resolution of the target
 
     def fileno(self) -> int:
         return self.sock.fileno()
 
+    def target(self) -> Address | None:
+        """The default target with its host name resolved (None while it does not resolve). Resolved again every
+        RESOLVE_EVERY_S s of wall time, not per datagram: a container's target is a service name whose address
+        the container runtime's DNS gives, and may change when that container restarts."""
+        now = time.monotonic()
+        if now >= self._resolve_at:
+            self._resolve_at = now + RESOLVE_EVERY_S
+            host, port = self.config.target
+            try:
+                self._resolved = (socket.gethostbyname(host), port)
+            except OSError:  # socket.gaierror: not (yet) known
+                self._resolved = None
+                self.counts["unresolved_target"] += 1
+        return self._resolved
+
     def destinations(self) -> list[Address]:
-        out = [self.config.target]
-        out.extend(a for a in self.peers if a != self.config.target)
+        """The default target (if it resolves) and every peer learned, each once (peers are IP addresses)."""
+        target = self.target()
+        out = [target] if target is not None else []
+        out.extend(a for a in self.peers if a != target)
         return out
 
     def send(self, msg: mavlink.MAVLink_message, to: Address | None = None) -> None:
