@@ -7,7 +7,7 @@ export OPENBLAS_NUM_THREADS := 1
 export OMP_NUM_THREADS := 1
 export MPLBACKEND := Agg
 
-.PHONY: setup sitl paper test lint bench clean
+.PHONY: setup sitl paper test lint bench docker-test clean
 
 setup: $(STAMP)
 
@@ -30,6 +30,13 @@ test: $(STAMP)
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
+	$(BIN)/hadolint docker/Dockerfile
+
+# Docker end-to-end (docker/test.sh): starts a daemon if none runs, builds a local base image and the image,
+# flies the compose fleet, MAVSDK from the host, docker stop and the health check; removes what it started.
+# Status 77 (no daemon can be started at all: SKIPPED, printed loudly) passes.
+docker-test: $(STAMP)
+	PYTHON=$(BIN)/python docker/test.sh || { status=$$?; [ $$status = 77 ] || exit $$status; }
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/run.py
