@@ -66,6 +66,21 @@ class InstanceConfig:
                 f"           (QGroundControl listens on 14550; MAVSDK: udpin://0.0.0.0:{api.rsplit(':', 1)[-1]})")
 
 
+@contextlib.contextmanager
+def _stops_held():
+    """Hold SIGINT and SIGTERM back (this thread) while Popen calls run, and let a pending one through after.
+
+    `fcsim sitl` turns both into KeyboardInterrupt. Raised inside Popen.poll(), it can leave the Popen's internal
+    waitpid lock taken, and the stop that follows then blocks for ever in Popen.wait() with its children left as
+    zombies (seen under load: a launcher hung on SIGTERM)."""
+    stops = {signal.SIGINT, signal.SIGTERM}
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, stops)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
 PR_SET_PDEATHSIG = 1
 try:  # resolved here, not in the child: between fork and exec the child only makes the call
     _prctl = ctypes.CDLL("libc.so.6", use_errno=True).prctl
@@ -149,17 +164,18 @@ class Instance:
         """Block until the instance ends. Returns (exit status, message). In scenario mode a clean exit of the
         physics process ends the instance normally; any other exit of either process is a failure."""
         while True:
-            for name, proc in self.procs.items():
-                code = proc.poll()
-                if code is None:
-                    continue
-                if name == "physics" and code == 0 and self.config.scenario and scenario_done_ok:
+            with _stops_held():
+                for name, proc in self.procs.items():
+                    code = proc.poll()
+                    if code is None:
+                        continue
+                    if name == "physics" and code == 0 and self.config.scenario and scenario_done_ok:
+                        self.stop()
+                        return 0, "scenario finished"
                     self.stop()
-                    return 0, "scenario finished"
-                self.stop()
-                how = f"killed by signal {-code}" if code < 0 else f"exited with status {code}"
-                return 1, f"instance {self.config.instance}: the {name} process {how}"
-            time.sleep(0.02)
+                    how = f"killed by signal {-code}" if code < 0 else f"exited with status {code}"
+                    return 1, f"instance {self.config.instance}: the {name} process {how}"
+            time.sleep(0.02)  # a Ctrl-C or SIGTERM held back arrives here (KeyboardInterrupt from `with`'s exit)
 
     def stop(self) -> None:
         """SIGTERM both, SIGKILL what is still running after STOP_GRACE_S (after it printed its stacks: a
