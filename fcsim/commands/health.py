@@ -11,14 +11,15 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import time
+
+from fcsim.commands.sitl import env_default
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("health", help="check that an instance's two processes are exchanging frames",
                        description=__doc__.split("\n\n")[0].replace("\n", " "))
-    p.add_argument("--instance", type=int, default=os.environ.get("FCSIM_INSTANCE", "0"),
+    p.add_argument("--instance", type=int, default=env_default("instance", "0"),
                    help="instance N (default 0) [env FCSIM_INSTANCE]")
     p.add_argument("--timeout", type=float, default=2.0, help="seconds to wait for both frames (default 2)")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")

@@ -115,14 +115,12 @@ def _import_quietly() -> None:
     ImportError with a traceback instead of a clean stop. The mask is lifted before any process is spawned
     (children inherit it).
     """
-    stops = {signal.SIGINT, signal.SIGTERM}
-    signal.pthread_sigmask(signal.SIG_BLOCK, stops)
-    try:
+    from fcsim.sitl.signals import stops_held
+
+    with stops_held():  # a pending stop raises KeyboardInterrupt at the end of the block
         import fcsim.scenarios  # noqa: F401
         import fcsim.sitl.launcher  # noqa: F401
         import firmware_py.process  # noqa: F401
-    finally:
-        signal.pthread_sigmask(signal.SIG_UNBLOCK, stops)  # a pending stop raises KeyboardInterrupt here
 
 
 def _serve(args: argparse.Namespace) -> int:

@@ -19,6 +19,7 @@ from pathlib import Path
 
 from fcsim.flightlog import FlightLog
 from fcsim.physics.simulator import Touchdown
+from fcsim.sitl.signals import stops_held
 from firmware_py.script import CommandScript
 from firmware_py.transport import PortInUse, check_port_free, key, zenoh_port
 
@@ -64,21 +65,6 @@ class InstanceConfig:
         return (f"  MAVLink  sysid {i + 1}: GCS link udp {bind}:{18570 + i} -> {gcs}, "
                 f"API link udp {bind}:{14580 + i} -> {api}\n"
                 f"           (QGroundControl listens on 14550; MAVSDK: udpin://0.0.0.0:{api.rsplit(':', 1)[-1]})")
-
-
-@contextlib.contextmanager
-def _stops_held():
-    """Hold SIGINT and SIGTERM back (this thread) while Popen calls run, and let a pending one through after.
-
-    `fcsim sitl` turns both into KeyboardInterrupt. Raised inside Popen.poll(), it can leave the Popen's internal
-    waitpid lock taken, and the stop that follows then blocks for ever in Popen.wait() with its children left as
-    zombies (seen under load: a launcher hung on SIGTERM)."""
-    stops = {signal.SIGINT, signal.SIGTERM}
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, stops)
-    try:
-        yield
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 PR_SET_PDEATHSIG = 1
@@ -164,7 +150,9 @@ class Instance:
         """Block until the instance ends. Returns (exit status, message). In scenario mode a clean exit of the
         physics process ends the instance normally; any other exit of either process is a failure."""
         while True:
-            with _stops_held():
+            # A KeyboardInterrupt raised inside Popen.poll() can leave the Popen's waitpid lock taken, and the stop
+            # that follows then blocks for ever with zombie children (seen under load): stops wait for the end.
+            with stops_held():
                 for name, proc in self.procs.items():
                     code = proc.poll()
                     if code is None:
