@@ -9,8 +9,10 @@ on the sensor frames' sim time. If no sensor frame arrives for PHYSICS_TIMEOUT_S
 the physics process is reported (stderr and an event), and again when it comes back.
 Real time: a fixed-rate loop on the monotonic clock steps on the newest sensor frame and counts deadline
 overruns and loop-period jitter; the figures are printed as one JSON line ("fc stats: ...") at exit.
-MAVLink (on unless --no-mavlink): the endpoint runs in its own thread (firmware_py.mavlink.endpoint); the
-loop executes its requests between two ticks and publishes the vehicle state after each.
+MAVLink (on unless --no-mavlink): the endpoint runs in a process of its own (firmware_py.mavlink.server), started
+here and connected by a socket pair (firmware_py.mavlink.relay); the loop executes its requests between two
+ticks and sends it the vehicle state. If the endpoint process dies, this process reports it and exits with
+status 4 (the launcher then stops the instance).
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import argparse
 import gc
 import json
 import os
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -30,17 +33,21 @@ from firmware_py.airframe import AirframeError, load_airframe
 from firmware_py.flight_controller import ControllerSettings, FlightController
 from firmware_py.frames import SensorFrame
 from firmware_py.mavlink.autopilot import Autopilot
-from firmware_py.mavlink.bridge import Bridge
-from firmware_py.mavlink.endpoint import EndpointConfig, MavlinkEndpoint
+from firmware_py.mavlink.endpoint import EndpointConfig
 from firmware_py.mavlink.geo import DEFAULT_HOME, Home
 from firmware_py.mavlink.link import LinkConfig, LinkError
 from firmware_py.mavlink.mission_nav import nav_items
 from firmware_py.mavlink.params import ParamStore
+from firmware_py.mavlink.relay import Channel, ControlBridge, RelayClosed
 from firmware_py.script import CommandScript, ScriptError
 from firmware_py.service import FrameGate, serve
 from firmware_py.transport import Inbox, PortInUse, instance_session, key, publisher
 
 PHYSICS_TIMEOUT_S = 0.1
+ENDPOINT_READY_S = 60.0  # wall s for the endpoint process to start (imports on a loaded machine)
+ENDPOINT_STOP_S = 2.0
+ENDPOINT_NICE = 5  # real time: the endpoint yields the cores to the loop and the physics
+EXIT_ENDPOINT_LOST = 4
 
 
 def log(msg: str) -> None:
@@ -54,19 +61,28 @@ class FlightControllerProcess:
         self.args = args
         airframe = load_airframe(args.vehicle)
         self.fc = FlightController(airframe, ControllerSettings(reduced_attitude=args.controller))
-        self.fc.prepare()  # before connecting: the physics waits for the first answer
-        gc.freeze()  # what exists now is never collected: no long collector pauses in the loop
         self.script = CommandScript.load(args.script) if args.script else CommandScript([])
-        self.session = instance_session(args.instance, "fc")
-        self.sensors = Inbox(self.session, key(args.instance, "sensors"))
-        self.faults = Inbox(self.session, key(args.instance, "faults"))
-        self.put_actuators = publisher(self.session, key(args.instance, "actuators"))
-        self.put_event = publisher(self.session, key(args.instance, "events"))
-        self.put_fault = publisher(self.session, key(args.instance, "faults"))
         self.autopilot: Autopilot | None = None
-        self.endpoint: MavlinkEndpoint | None = None
-        if args.mavlink:
-            self._start_mavlink(args)
+        self.bridge: ControlBridge | None = None
+        self.channel: Channel | None = None
+        self.endpoint_proc: subprocess.Popen | None = None
+        self.exit_code = 0
+        try:
+            if args.mavlink:
+                self._spawn_endpoint(args)  # it starts while the controllers are prepared
+            self.fc.prepare()  # before connecting: the physics waits for the first answer
+            self.session = instance_session(args.instance, "fc")
+            self.sensors = Inbox(self.session, key(args.instance, "sensors"))
+            self.faults = Inbox(self.session, key(args.instance, "faults"))
+            self.put_actuators = publisher(self.session, key(args.instance, "actuators"))
+            self.put_event = publisher(self.session, key(args.instance, "events"))
+            self.put_fault = publisher(self.session, key(args.instance, "faults"))
+            if args.mavlink:
+                self._connect_endpoint(args)
+        except BaseException:
+            self._stop_endpoint()
+            raise
+        gc.freeze()  # what exists now is never collected: no long collector pauses in the loop
         self.stop = False
         self.gate = FrameGate(log)
         self.duplicates = 0
@@ -75,11 +91,39 @@ class FlightControllerProcess:
         self.stats: dict[str, float] = {}
         self.work_times: list[float] = []  # lockstep: from a new sensor frame to its answer sent (s)
 
-    def _start_mavlink(self, args: argparse.Namespace) -> None:
+    def _spawn_endpoint(self, args: argparse.Namespace) -> None:
         sysid = args.instance + 1
-        params = ParamStore(args.params, fixed={"MAV_SYS_ID": sysid})
-        warnings = params.load()
-        bridge = Bridge()
+        mine, theirs = Channel.pair()
+        cmd = [sys.executable, "-m", "firmware_py.mavlink.server", "--relay-fd", str(theirs.fileno()),
+               "--instance", str(args.instance), "--nice", str(ENDPOINT_NICE if args.mode == "realtime" else 0)]
+        try:
+            self.endpoint_proc = subprocess.Popen(cmd, pass_fds=(theirs.fileno(),), stdin=subprocess.DEVNULL)
+        finally:
+            theirs.close()
+        self.channel = Channel(mine)
+        (gcs_host, gcs_port), (api_host, api_port) = args.gcs_target, args.api_target
+        self.links = LinkConfig.px4_defaults(args.instance, args.mavlink_bind, gcs_host=gcs_host, gcs_port=gcs_port,
+                                             api_host=api_host, api_port=api_port)
+        self.fixed_params = {"MAV_SYS_ID": sysid}
+        self.channel.send(("config", EndpointConfig(sysid, self.links, args.home), args.params, self.fixed_params))
+
+    def _connect_endpoint(self, args: argparse.Namespace) -> None:
+        """Wait for the endpoint to be up (LinkError if it could not bind its ports), then wire the autopilot."""
+        params = ParamStore(None, fixed=self.fixed_params)  # a copy: the endpoint owns the file
+        self.bridge = bridge = ControlBridge(self.channel, params.set)
+        try:
+            message, earlier = self.channel.wait_for(("ready", "error"), ENDPOINT_READY_S)
+        except RelayClosed:
+            raise LinkError(f"the MAVLink endpoint process ended at start ({self._endpoint_status()})") from None
+        if message is None:
+            raise LinkError(f"the MAVLink endpoint process did not start within {ENDPOINT_READY_S:g} s")
+        if message[0] == "error":
+            raise LinkError(message[1])
+        for m in earlier:
+            bridge.apply(m)
+        _, changed, warnings = message
+        for name, value in changed.items():
+            params.set(name, value)
         for text in warnings:
             log(f"parameters: {text}")
             bridge.events.put((4, f"Parameters: {text}"))  # MAV_SEVERITY_WARNING
@@ -89,21 +133,43 @@ class FlightControllerProcess:
 
         self.autopilot = ap = Autopilot(self.fc, params, bridge, send_fault)
         ground_z = self.fc.commander.ground_z_m
+        bridge.on_mission = lambda items: ap.set_mission(nav_items(items, ground_z))
+        gcs, api = self.links
+        log(f"MAVLink: sysid {args.instance + 1} (endpoint process {self.endpoint_proc.pid}); GCS link "
+            f"{gcs.bind[0]}:{gcs.bind[1]} -> {gcs.target[0]}:{gcs.target[1]}, API link {api.bind[0]}:{api.bind[1]} "
+            f"-> {api.target[0]}:{api.target[1]}; parameters {args.params or '(not saved)'}")
 
-        def on_mission(items) -> None:
-            ap.set_mission(nav_items(items, ground_z))
+    def _endpoint_status(self) -> str:
+        proc = self.endpoint_proc
+        code = proc.poll() if proc is not None else None
+        if code is None and proc is not None:
+            try:
+                code = proc.wait(timeout=0.5)
+            except subprocess.TimeoutExpired:
+                return "still running"
+        return f"killed by signal {-code}" if code is not None and code < 0 else f"exit status {code}"
 
-        (gcs_host, gcs_port), (api_host, api_port) = args.gcs_target, args.api_target
-        gcs, api = LinkConfig.px4_defaults(args.instance, args.mavlink_bind, gcs_host=gcs_host, gcs_port=gcs_port,
-                                           api_host=api_host, api_port=api_port)
-        config = EndpointConfig(sysid, (gcs, api), args.home)
-        self.endpoint = MavlinkEndpoint(config, bridge, params, ap.watch, on_mission, log)
-        # The endpoint thread must not hold the interpreter for long while the loop waits for its next tick.
-        sys.setswitchinterval(0.0002)
-        self.endpoint.start()
-        log(f"MAVLink: sysid {sysid}; GCS link {gcs.bind[0]}:{gcs.bind[1]} -> {gcs.target[0]}:{gcs.target[1]}, "
-            f"API link {api.bind[0]}:{api.bind[1]} -> {api.target[0]}:{api.target[1]}; parameters "
-            f"{params.path or '(not saved)'}")
+    def _endpoint_lost(self) -> None:
+        log(f"the MAVLink endpoint process ended ({self._endpoint_status()}): stopping")
+        self.bridge = None
+        self.autopilot = None
+        self.exit_code = EXIT_ENDPOINT_LOST
+        self.stop = True
+
+    def _stop_endpoint(self) -> dict[str, int]:
+        """Stop the endpoint process (it answers with its counters, returned) and reap it."""
+        stats = self.bridge.close(ENDPOINT_STOP_S) if self.bridge is not None else {}
+        if self.channel is not None:
+            self.channel.close()  # the endpoint ends when the relay closes, if it was not asked to
+        proc = self.endpoint_proc
+        if proc is not None:
+            try:
+                proc.wait(timeout=ENDPOINT_STOP_S)
+            except subprocess.TimeoutExpired:
+                log("the MAVLink endpoint process did not stop: killed")
+                proc.kill()
+                proc.wait()
+        return stats
 
     def _event(self, time_s: float, text: str) -> None:
         self.put_event(wire.encode_event(time_s, text))
@@ -133,10 +199,14 @@ class FlightControllerProcess:
         self.script.apply_due(self.fc, frame.time_s)
         self._annunciations()
         if self.autopilot is not None:
-            self.autopilot.service()
+            try:
+                self.autopilot.service()
+            except RelayClosed:
+                self._endpoint_lost()
         act = self.fc.step(frame)
-        if self.autopilot is not None:
+        if self.autopilot is not None and self.bridge is not None:
             self.autopilot.publish(frame, act)
+            self.bridge.exchange(frame.time_s)
         self._publish_events()
         return wire.encode_actuators(act, frame.time_s)
 
@@ -186,7 +256,7 @@ class FlightControllerProcess:
         if self.work_times:
             work = np.array(self.work_times) * 1e3
             self.stats = {"answer_ms_median": float(np.median(work)), "answer_ms_p99": float(np.percentile(work, 99))}
-        return 0
+        return self.exit_code
 
     # --- real time ---------------------------------------------------------------------------------------
     def run_realtime(self) -> int:
@@ -237,13 +307,12 @@ class FlightControllerProcess:
             "period_jitter_p99_ms": float(np.percentile(jitter, 99) * 1e3),
             "period_jitter_max_ms": float(jitter.max() * 1e3),
         }
-        return 0
+        return self.exit_code
 
     def finish(self) -> None:
         stats = dict(self.stats, rejected_frames=self.gate.rejected, duplicate_frames=self.duplicates)
-        if self.endpoint is not None:
-            self.endpoint.stop()
-            stats["mavlink"] = self.endpoint.stats()
+        if self.endpoint_proc is not None:
+            stats["mavlink"] = self._stop_endpoint()
         sys.stderr.write(f"fc stats: {json.dumps(stats)}\n")
         sys.stderr.flush()
         self.session.close()

@@ -91,6 +91,8 @@ def test_every_listed_command_is_acknowledged_in_time(vehicle):
         assert delay <= ACK_LIMIT_S, (command, delay)
         assert result in (M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_DENIED), (command, result)
     assert vehicle.latest["AUTOPILOT_VERSION"].capabilities & M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    imu = vehicle.wait_message("HIGHRES_IMU", 2.0)  # asked for at 10 Hz above; standing on the ground, FRD:
+    assert imu.zacc == pytest.approx(-9.81, abs=0.5) and abs(imu.xacc) < 0.5  # specific force, -g on z as PX4
     assert vehicle.latest["MESSAGE_INTERVAL"].interval_us == 20000  # ATTITUDE at 50 Hz
     for unknown in (31000, M.MAV_CMD_DO_SET_SERVO, M.MAV_CMD_PREFLIGHT_CALIBRATION):
         result, delay = timed_ack(vehicle, unknown, 1, 2, 3)
@@ -226,9 +228,10 @@ def test_offboard_and_its_loss_then_data_link_loss_failsafes():
         v.wait(lambda: v.mode == "LOITER", 3.0, "the offboard-loss failsafe to hold")  # setpoints stopped
         assert any("offboard setpoints lost" in t for _, _, t in v.statustexts)
         v._beat = lambda: None  # the ground station goes silent
-        silent = time.monotonic()
+        silent = v._last_beat  # wall time of its last heartbeat
         v.wait(lambda: v.mode == "LAND", 10.0, "the data-link-loss failsafe to land")
-        assert 5.0 <= time.monotonic() - silent <= 7.0  # wall clock, at --speed 2
+        # Wall clock, at --speed 2: COM_DL_LOSS_T after the last heartbeat, seen in the vehicle's next (1 Hz) one.
+        assert 5.0 <= time.monotonic() - silent <= 6.5
         v.wait_disarmed(60)
 
 

@@ -37,7 +37,7 @@ from firmware_py.frames import ActuatorFrame, SensorFrame  # noqa: E402
 from firmware_py.transport import Inbox, key, open_session, publisher, zenoh_port  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
-CHILD_MODULES = ("firmware_py.process", "fcsim.sitl.physics_process")
+CHILD_MODULES = ("firmware_py.process", "fcsim.sitl.physics_process", "firmware_py.mavlink.server")
 HEADER = wire._HEADER.size  # bytes
 STARTUP_S = 30.0  # generous: two Python processes importing numpy, scipy, numba on a loaded 2-core machine
 
@@ -61,7 +61,8 @@ def _processes() -> Iterator[tuple[int, list[str]]]:
 
 
 def instance_pids(instance: int) -> dict[int, str]:
-    """pid -> command line of every process of this instance: its two children and any `fcsim sitl` launcher."""
+    """pid -> command line of every process of this instance: the physics, the flight controller, its MAVLink
+    endpoint and any `fcsim sitl` launcher."""
     found = {}
     for pid, argv in _processes():
         if pid == os.getpid() or "--instance" not in argv:
@@ -277,6 +278,20 @@ def test_flight_controller_killed_is_detected_and_named(instances, tmp_path):
     assert not instance_pids(n)
 
 
+def test_mavlink_endpoint_killed_stops_the_instance_and_is_named(instances, tmp_path):
+    n = instances(35)
+    errlog = tmp_path / "stderr.log"
+    with service(n, errlog, tmp_path) as inst:
+        endpoint = next(pid for pid, cmd in instance_pids(n).items() if "firmware_py.mavlink.server" in cmd)
+        os.kill(endpoint, signal.SIGKILL)
+        code, message = inst.wait()
+    print(f"\nendpoint SIGKILL -> launcher: {message!r}")
+    assert code != 0
+    assert "flight controller" in message and "status 4" in message  # process.EXIT_ENDPOINT_LOST
+    assert "the MAVLink endpoint process ended (killed by signal 9)" in text(errlog)
+    assert not instance_pids(n)
+
+
 def test_launcher_names_a_killed_flight_controller_at_once(instances, tmp_path):
     n = instances(34)
     errlog = tmp_path / "stderr.log"
@@ -302,7 +317,7 @@ def test_fcsim_sitl_stops_cleanly_on_ctrl_c_and_sigterm(instances, tmp_path, ins
         wait_sitl_up(proc, out, err)
         wait_exchanging(n)
         children = instance_pids(n)
-        assert len(children) == 3, children  # the launcher and its two processes
+        assert len(children) == 4, children  # the launcher, physics, flight controller and MAVLink endpoint
         sent = time.monotonic()
         if to_group:  # Ctrl-C: the terminal signals the whole foreground process group
             os.killpg(proc.pid, signal.SIGINT)

@@ -12,7 +12,6 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -34,23 +33,15 @@ DLL_ACTIONS = {1: "hold", 2: "return", 3: "land", 5: "terminate"}
 OFFBOARD_LOSS_ACTIONS = {0: "hold", 3: "return", 4: "land", 5: "hold", 6: "terminate"}
 
 
-@dataclass
-class LinkWatch:
-    """Wall-clock times the endpoint thread updates (plain float stores, read by the control loop)."""
-
-    last_gcs_heartbeat_wall_s: float | None = None
-    last_setpoint_wall_s: float | None = None
-
-
 class Autopilot:
     def __init__(self, fc: FlightController, params: ParamStore, bridge: Bridge, send_fault: SendFault) -> None:
         self.fc = fc
         self.params = params
         self.bridge = bridge
         self.send_fault = send_fault
-        self.watch = LinkWatch()
+        self.watch = bridge.watch
         self.selected = Px4Mode.LOITER  # the mode a vehicle on the ground shows (and starts in, if armed)
-        self.mission_items: tuple = ()  # NavItems of the uploaded mission (set by the endpoint thread)
+        self.mission_items: tuple = ()  # NavItems of the uploaded mission (uploaded to the endpoint, relayed)
         self.injected: set[int] = set()  # rotors the physics has been told to stop
         self.cruise_speed_m_s: float | None = None  # DO_CHANGE_SPEED (until restart); None: MPC_XY_CRUISE
         self.mission_seq = 0  # MAVLink seq of the mission item being (or last) flown; len(mission) when done
@@ -63,8 +54,6 @@ class Autopilot:
         c.disarm_after_landing_s = float(self.params.get("COM_DISARM_LAND"))
         c.cruise_speed_m_s = self.cruise_speed_m_s or float(self.params.get("MPC_XY_CRUISE"))
         for req in self.bridge.take_requests():
-            if req.verb == "expired":  # the endpoint already answered TEMPORARILY_REJECTED
-                continue
             try:
                 result, text = getattr(self, f"_do_{req.verb}")(*req.args)
             except CommandRefused as exc:
@@ -93,7 +82,7 @@ class Autopilot:
             self.bridge.events.put((S.MAV_SEVERITY_CRITICAL if critical else S.MAV_SEVERITY_INFO, text))
 
     def set_mission(self, items: tuple) -> None:
-        """A new mission was uploaded (endpoint thread): progress starts over."""
+        """A new mission was uploaded (to the endpoint process): progress starts over."""
         self.mission_items = items
         self.mission_seq = 0
 

@@ -1,8 +1,9 @@
-"""The hand-over between the control loop (main thread) and the MAVLink endpoint (its own thread).
+"""What the control loop and the MAVLink endpoint exchange: Requests, the VehicleState, events, link times.
 
 The endpoint never touches the FlightController. It posts Requests (commands, setpoints) that the control
-loop executes between two ticks, and it reads the newest VehicleState the control loop publishes after each
-tick: a frozen object swapped by one reference assignment, so neither side ever waits on a lock.
+loop executes between two ticks, and it reads the newest VehicleState the control loop publishes after a
+tick. The two run in separate processes; relay.py carries this interface between them (ControlBridge on the
+flight controller's side, EndpointBridge on the endpoint's).
 """
 
 from __future__ import annotations
@@ -61,11 +62,20 @@ class Request:
 
 
 @dataclass
+class LinkWatch:
+    """Wall-clock times (monotonic s) of what a ground station last sent, for the link-loss failsafes."""
+
+    last_gcs_heartbeat_wall_s: float | None = None
+    last_setpoint_wall_s: float | None = None
+
+
+@dataclass
 class Bridge:
     requests: queue.SimpleQueue[Request] = field(default_factory=queue.SimpleQueue)
     events: queue.SimpleQueue[tuple[int, str]] = field(default_factory=queue.SimpleQueue)  # (severity, text)
     reached: queue.SimpleQueue[int] = field(default_factory=queue.SimpleQueue)  # mission items reached (seq)
     state: VehicleState | None = None
+    watch: LinkWatch = field(default_factory=LinkWatch)
 
     def post(self, request: Request) -> None:
         self.requests.put(request)

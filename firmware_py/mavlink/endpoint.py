@@ -1,12 +1,13 @@
-"""The MAVLink endpoint: a thread of the flight-controller process that serves the GCS and API links.
+"""The MAVLink endpoint: serves the GCS and API links in a process of its own (firmware_py.mavlink.server).
 
-It never touches the FlightController (see bridge.py): it answers parameters, missions, message requests,
-PING and TIMESYNC itself, posts commands and setpoints to the control loop, and streams telemetry from the
-newest VehicleState. HEARTBEAT goes out at 1 Hz of wall time whatever the sim speed; the other streams run on
-sim time (DEFAULT_RATES_HZ; SET_MESSAGE_INTERVAL changes them per link).
+It never touches the FlightController (see bridge.py and relay.py): it answers parameters, missions, message
+requests, PING and TIMESYNC itself, posts commands and setpoints to the control loop of the flight-controller
+process, and streams telemetry from the newest VehicleState that loop sends. HEARTBEAT goes out at 1 Hz of wall
+time whatever the sim speed; the other streams run on sim time (DEFAULT_RATES_HZ; SET_MESSAGE_INTERVAL changes
+them per link), and the flight controller sends its state as often as the fastest of them needs.
 
-Counters (`counts`, printed in the process's stats at exit): datagrams, valid, bad (garbage, bad CRC,
-truncated), other_system (addressed to another sysid), ignored (message ids fcsim does not use),
+Counters (`stats()`, printed in the flight-controller process's stats at exit): datagrams, valid, bad (garbage,
+bad CRC, truncated), other_system (addressed to another sysid), ignored (message ids fcsim does not use),
 bad_setpoint, and per link sent / send_errors.
 """
 
@@ -14,7 +15,6 @@ from __future__ import annotations
 
 import struct
 import sys
-import threading
 import time
 from collections import Counter
 from collections.abc import Callable
@@ -23,8 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from firmware_py.mavlink import telemetry
-from firmware_py.mavlink.autopilot import LinkWatch
-from firmware_py.mavlink.bridge import Bridge, Request, VehicleState
+from firmware_py.mavlink.bridge import Request, VehicleState
 from firmware_py.mavlink.commands import Command, CommandRouter
 from firmware_py.mavlink.geo import Home
 from firmware_py.mavlink.link import Address, Link, LinkConfig, mavlink
@@ -33,10 +32,12 @@ from firmware_py.mavlink.mission_items import MissionItem
 from firmware_py.mavlink.offboard import SetpointError, SetpointRate, decode_setpoint
 from firmware_py.mavlink.param_protocol import handle_param_message
 from firmware_py.mavlink.params import ParamStore
+from firmware_py.mavlink.relay import EndpointBridge
 
 S = mavlink
-POLL_S = 0.002
-YIELD_EVERY = 8  # messages handled between two voluntary hand-overs of the interpreter (a flood is many)
+POLL_S = 0.002  # wall s between two rounds: a flood is handled in batches
+MIN_INTERVAL_S = 0.002  # the fastest stream SET_MESSAGE_INTERVAL can ask for (the 500 Hz control loop)
+STATE_PERIOD_MAX_S = 0.01  # sim s: a state at least this often keeps the slower streams' sample times regular
 HEARTBEAT_PERIOD_S = 1.0
 STATUSTEXT_CHUNK = 50
 FTP_NAK, FTP_ERROR_FILE_NOT_FOUND = 129, 10  # MAVProxy falls back to PARAM_REQUEST_LIST at once
@@ -57,13 +58,13 @@ class EndpointConfig:
 
 
 class MavlinkEndpoint:
-    def __init__(self, config: EndpointConfig, bridge: Bridge, params: ParamStore, watch: LinkWatch,
+    def __init__(self, config: EndpointConfig, bridge: EndpointBridge, params: ParamStore,
                  on_mission: Callable[[tuple[MissionItem, ...]], None],
                  log: Callable[[str], None] = lambda m: sys.stderr.write(m + "\n")) -> None:
         self.config = config
         self.bridge = bridge
         self.params = params
-        self.watch = watch
+        self.watch = bridge.watch
         self.log = log
         self.links = [Link(c, config.sysid) for c in config.links]
         self.counts: Counter[str] = Counter()
@@ -79,17 +80,10 @@ class MavlinkEndpoint:
         self.mission = MissionProtocol(lambda: config.home, self._send_to_peer, system_id=config.sysid,
                                        on_mission_changed=lambda snap: on_mission(snap.items),
                                        on_set_current=lambda seq: bridge.post(Request("mission_set_current", (seq,))))
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="mavlink", daemon=True)
+        self._send_state_period()
 
     # --- lifecycle --------------------------------------------------------------------------------------
-    def start(self) -> None:
-        self._thread.start()
-
-    def stop(self) -> None:
-        self._stop.set()
-        if self._thread.is_alive():
-            self._thread.join(timeout=2.0)
+    def close(self) -> None:
         for link in self.links:
             link.close()
 
@@ -100,24 +94,26 @@ class MavlinkEndpoint:
                 out[f"{link.config.name}_{k}"] = v
         return out
 
-    def _run(self) -> None:
-        while not self._stop.is_set():
+    def run(self, stopped: Callable[[], bool]) -> None:
+        """Serve until stopped() or the flight controller closes the relay (relay.RelayClosed propagates).
+        A fixed cadence, not a wake-up per datagram: a flood then costs batches."""
+        while not stopped() and not self.bridge.stopping:
+            time.sleep(POLL_S)
             try:
-                self._poll()
+                self.poll()
+            except (KeyboardInterrupt, ConnectionError):
+                raise
             except Exception as exc:  # the endpoint must outlive any one bad message; the loop goes on
                 self.counts["internal_errors"] += 1
                 if self.counts["internal_errors"] <= 5:
-                    self.log(f"mavlink: internal error (ignored): {exc!r}")
+                    self.log(f"internal error (ignored): {exc!r}")
 
-    def _poll(self) -> None:
-        # A fixed cadence, not a wake-up per datagram: a flood then costs batches, not thousands of hand-overs of
-        # the interpreter between this thread and the control loop.
-        time.sleep(POLL_S)
+    def poll(self) -> None:
+        """One round: what the flight controller sent, every datagram waiting, answers, telemetry due."""
+        self.bridge.pump()
         for link in self.links:
-            for i, (msg, addr) in enumerate(link.receive()):
+            for msg, addr in link.receive():
                 self._dispatch(msg, link, addr)
-                if i % YIELD_EVERY == YIELD_EVERY - 1:
-                    time.sleep(0)  # let a waiting control loop have the interpreter now
         self.router.flush()
         self.mission.tick()
         self._send_statustexts()
@@ -129,6 +125,7 @@ class MavlinkEndpoint:
                 link.send(telemetry.heartbeat(state, self.ctx))
         if state is not None:
             self._stream(state)
+        self.bridge.flush()
 
     # --- incoming -------------------------------------------------------------------------------------------
     def _dispatch(self, msg: mavlink.MAVLink_message, link: Link, addr: Address) -> None:
@@ -206,10 +203,11 @@ class MavlinkEndpoint:
                 else:
                     table[name] = 1.0 / rate
             elif p[1] > 0:
-                table[name] = max(p[1] * 1e-6, 0.002)
+                table[name] = max(p[1] * 1e-6, MIN_INTERVAL_S)
             else:
                 return S.MAV_RESULT_DENIED, ""
             self._due.pop((link.config.name, name), None)
+            self._send_state_period()
             return S.MAV_RESULT_ACCEPTED, ""
         if c == S.MAV_CMD_GET_MESSAGE_INTERVAL:
             name = telemetry.NAMES_BY_ID.get(int(p[0])) if np.isfinite(p[0]) else None
@@ -244,6 +242,11 @@ class MavlinkEndpoint:
         return telemetry.BUILDERS[name](state, self.ctx)
 
     # --- outgoing -------------------------------------------------------------------------------------------
+    def _send_state_period(self) -> None:
+        """The flight controller sends its state as often as the fastest stream of any link needs it."""
+        fastest = min((i for table in self.intervals.values() for i in table.values()), default=STATE_PERIOD_MAX_S)
+        self.bridge.set_state_period(max(MIN_INTERVAL_S, min(fastest, STATE_PERIOD_MAX_S)))
+
     def _send_to_peer(self, msg: mavlink.MAVLink_message, peer: tuple[Link, Address]) -> None:
         link, addr = peer
         link.send(msg, addr)

@@ -13,7 +13,7 @@ import difflib
 import math
 import struct
 import threading
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from enum import IntEnum
 from pathlib import Path
@@ -172,7 +172,8 @@ def decode_value(spec: ParamSpec, wire_value: float, wire_type: int) -> Value:
 class ParamStore:
     """Current values of PARAMETERS, persisted to ``path`` (None: memory only). Safe to share between threads.
 
-    ``fixed`` gives read-only parameters their value for this vehicle (e.g. {"MAV_SYS_ID": 1 + instance})."""
+    ``fixed`` gives read-only parameters their value for this vehicle (e.g. {"MAV_SYS_ID": 1 + instance}).
+    ``on_change(name, value)``, if set, is called after a set() that changed a value."""
 
     def __init__(self, path: Path | str | None = None, fixed: Mapping[str, Value] | None = None) -> None:
         self.path = Path(path) if path is not None else None
@@ -184,6 +185,7 @@ class ParamStore:
                 raise ValueError(f"{name} is not read-only; only read-only parameters can be fixed")
             self._defaults[_INDEX[name]] = spec.validate(value)
         self._values = list(self._defaults)
+        self.on_change: Callable[[str, Value], None] | None = None
 
     def load(self) -> list[str]:
         """Reset to defaults and apply the file. Returns warnings and never raises for a bad file: unknown names
@@ -233,12 +235,15 @@ class ParamStore:
         stored = spec.validate(value)
         i = _INDEX[spec.name]
         with self._lock:
-            if stored != self._values[i] and self.path is not None:
+            changed = stored != self._values[i]
+            if changed and self.path is not None:
                 try:
                     self._save([stored if j == i else v for j, v in enumerate(self._values)])
                 except OSError as exc:
                     raise ParamError(f"{spec.name} not changed: could not save {self.path} ({exc})") from exc
             self._values[i] = stored
+        if changed and self.on_change is not None:
+            self.on_change(spec.name, stored)
         return stored
 
     def by_index(self, index: int) -> tuple[ParamSpec, Value]:

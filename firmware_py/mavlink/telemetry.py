@@ -255,8 +255,8 @@ def position_target_local_ned(state: VehicleState, ctx: TelemetryContext) -> S.M
 def highres_imu(state: VehicleState, ctx: TelemetryContext) -> S.MAVLink_message:
     ax, ay, az = frd(state.sensor.specific_force_m_s2)
     p, q, r = frd(state.sensor.angular_rate_rad_s)
-    # The accelerometer reads specific force; MAVLink's convention is the same (about -g on z at rest, FRD).
-    return S.MAVLink_highres_imu_message(int(state.time_s * 1e6), -ax, -ay, -az, p, q, r, 0.2, 0.0, 0.4,
+    # The accelerometer reads specific force (+g up at rest, FLU); in FRD that is about -g on z, as PX4 reports.
+    return S.MAVLink_highres_imu_message(int(state.time_s * 1e6), ax, ay, az, p, q, r, 0.2, 0.0, 0.4,
                                          1013.25, 0.0, 0.0, 25.0, 0x1FFF, 0)
 
 
