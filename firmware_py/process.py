@@ -18,9 +18,11 @@ status 4 (the launcher then stops the instance).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import gc
 import json
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -45,7 +47,8 @@ from firmware_py.transport import Inbox, PortInUse, instance_session, key, publi
 
 PHYSICS_TIMEOUT_S = 0.1
 ENDPOINT_READY_S = 60.0  # wall s for the endpoint process to start (imports on a loaded machine)
-ENDPOINT_STOP_S = 2.0
+ENDPOINT_STOP_S = 1.0  # wall s for its counters after "stop"
+ENDPOINT_EXIT_S = 1.5  # then for its exit (a parameter save may be finishing; the launcher's grace is 3 s)
 ENDPOINT_NICE = 5  # real time: the endpoint yields the cores to the loop and the physics
 EXIT_ENDPOINT_LOST = 4
 
@@ -164,9 +167,13 @@ class FlightControllerProcess:
         proc = self.endpoint_proc
         if proc is not None:
             try:
-                proc.wait(timeout=ENDPOINT_STOP_S)
+                proc.wait(timeout=ENDPOINT_EXIT_S)
             except subprocess.TimeoutExpired:
-                log("the MAVLink endpoint process did not stop: killed")
+                log(f"the MAVLink endpoint process did not stop within {ENDPOINT_EXIT_S:g} s; its stacks follow "
+                    "(faulthandler), then SIGKILL")
+                proc.send_signal(signal.SIGUSR1)
+                with contextlib.suppress(subprocess.TimeoutExpired):
+                    proc.wait(timeout=0.3)
                 proc.kill()
                 proc.wait()
         return stats

@@ -19,9 +19,8 @@ from gcs_scripts.client import M, connect
 def test_a_flood_of_mavlink_does_not_disturb_a_real_time_flight_after_a_failure():
     """>= 5,000 datagrams/s, valid and garbage, on the API port while flying on three rotors in real time:
     telemetry flows, commands are still answered, the vehicle holds within 0.5 m, and the control loop keeps
-    most deadlines. The issue asks for <= 1 % overruns; with the endpoint a thread of the same interpreter this
-    measures 1.0-2.5 % (0.3 % without the flood), so the bound here is a regression guard at 3 % (the fix is the
-    endpoint in a process of its own; see benchmarks/RESULTS.md)."""
+    its rate: <= 1 % deadline overruns (the endpoint is a process of its own; measured 0.01 %, see
+    benchmarks/RESULTS.md)."""
     with start_sitl(extra=("--realtime",)) as sitl, connect(sitl.pymavlink_url, sysid=sitl.sysid) as v:
         v.arm()
         v.takeoff(2.0)
@@ -46,5 +45,5 @@ def test_a_flood_of_mavlink_does_not_disturb_a_real_time_flight_after_a_failure(
         assert result == M.MAV_RESULT_ACCEPTED and delay <= ACK_LIMIT_S
         sitl.stop()
         stats = json.loads(next(line for line in sitl.output().splitlines() if line.startswith("fc stats:"))[9:])
-    assert stats["overrun_fraction"] <= 0.03, stats
+    assert stats["overrun_fraction"] <= 0.01, stats
     assert stats["mavlink"]["api_bad"] > 10000 and stats["mavlink"]["api_valid"] > 10000, stats["mavlink"]

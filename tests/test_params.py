@@ -270,3 +270,42 @@ def test_concurrent_sets_are_all_persisted(path: Path, monkeypatch: pytest.Monke
     assert reloaded.load() == []
     assert list(reloaded) == list(store)
     assert all(store.get(name) == f32(1.1 + 0.1 * 14) for name in names)
+
+
+def test_write_behind_set_does_not_wait_for_a_slow_disk(path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The endpoint's mode: an fsync stuck behind other processes' writeback (seen: seconds) must not hold set();
+    close() then writes the newest values."""
+    real_fsync = param_file.os.fsync
+
+    def stuck_fsync(fd: int) -> None:
+        time.sleep(0.5)
+        real_fsync(fd)
+
+    monkeypatch.setattr(param_file.os, "fsync", stuck_fsync)
+    errors: list[str] = []
+    store = ParamStore(path)
+    store.write_behind(errors.append)
+    began = time.monotonic()
+    for k in range(5):
+        store.set("MPC_XY_CRUISE", 1.5 + 0.5 * k)
+    store.set("NAV_DLL_ACT", 3)
+    assert time.monotonic() - began < 0.2  # five saves would take 2.5 s
+    assert store.close(10.0)
+    reloaded = ParamStore(path)
+    assert reloaded.load() == [] and list(reloaded) == list(store)
+    assert reloaded.get("MPC_XY_CRUISE") == 3.5 and reloaded.get("NAV_DLL_ACT") == 3
+    assert errors == []
+
+
+def test_write_behind_reports_a_failed_save_and_keeps_the_value(path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    def refuse(*_: object) -> None:
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(param_file.os, "replace", refuse)
+    errors: list[str] = []
+    store = ParamStore(path)
+    store.write_behind(errors.append)
+    assert store.set("MPC_XY_CRUISE", 3.0) == 3.0
+    assert store.close(5.0)
+    assert store.get("MPC_XY_CRUISE") == 3.0 and not path.exists()
+    assert len(errors) == 1 and "not saved" in errors[0] and "No space left" in errors[0]

@@ -1,4 +1,5 @@
-"""The parameter file on disk: its JSON format, an atomic durable write, and setting a bad file aside.
+"""The parameter file on disk: its JSON format, an atomic durable write (at once, or in a thread of its own), and
+setting a bad file aside.
 
 Format (UTF-8 JSON): {"format": "fcsim-params", "version": 1, "values": {NAME: value}}. This module knows nothing
 about which names or values are valid; ``params.ParamStore`` checks those.
@@ -10,8 +11,9 @@ import contextlib
 import json
 import os
 import tempfile
+import threading
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 
 FILE_FORMAT = "fcsim-params"
@@ -67,3 +69,46 @@ def move_aside(path: Path) -> Path:
     aside = path.with_name(f"{path.name}.corrupt-{time.strftime('%Y%m%dT%H%M%SZ', time.gmtime())}")
     os.replace(path, aside)
     return aside
+
+
+class WriteBehind:
+    """Writes the newest values submitted, with write_values, in a thread of its own (as PX4's parameter
+    autosave): the caller never waits for the disk. On a busy machine an fsync can wait seconds for the writeback
+    of other processes' data, and a MAVLink endpoint waiting with it would stop answering. Values submitted while
+    a write is under way are coalesced into the next write. A failed write is reported to on_error(text)."""
+
+    def __init__(self, path: Path, on_error: Callable[[str], None]) -> None:
+        self.path = path
+        self.on_error = on_error
+        self._cond = threading.Condition()
+        self._pending: Mapping[str, int | float] | None = None
+        self._busy = False
+        self._closed = False
+        self._thread = threading.Thread(target=self._run, name="param-writer", daemon=True)
+        self._thread.start()
+
+    def submit(self, values: Mapping[str, int | float]) -> None:
+        with self._cond:
+            self._pending = values
+            self._cond.notify()
+
+    def close(self, timeout_s: float = 5.0) -> bool:
+        """Write what is pending and stop; False if that did not finish within timeout_s."""
+        with self._cond:
+            self._closed = True
+            self._cond.notify()
+        self._thread.join(timeout_s)
+        return not self._thread.is_alive()
+
+    def _run(self) -> None:
+        while True:
+            with self._cond:
+                while self._pending is None and not self._closed:
+                    self._cond.wait()
+                values, self._pending = self._pending, None
+                if values is None:  # closed, nothing left
+                    return
+            try:
+                write_values(self.path, values)
+            except OSError as exc:
+                self.on_error(f"parameters not saved to {self.path} ({exc}); they hold until the service stops")

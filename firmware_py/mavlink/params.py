@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from enum import IntEnum
 from pathlib import Path
 
-from firmware_py.mavlink.param_file import move_aside, read_values, write_values
+from firmware_py.mavlink.param_file import WriteBehind, move_aside, read_values, write_values
 
 Value = int | float
 NAME_MAX = 16  # PARAM_VALUE.param_id is char[16]; pymavlink does the NUL padding
@@ -186,6 +186,7 @@ class ParamStore:
             self._defaults[_INDEX[name]] = spec.validate(value)
         self._values = list(self._defaults)
         self.on_change: Callable[[str, Value], None] | None = None
+        self._writer: WriteBehind | None = None
 
     def load(self) -> list[str]:
         """Reset to defaults and apply the file. Returns warnings and never raises for a bad file: unknown names
@@ -214,11 +215,24 @@ class ParamStore:
                     warnings.append(f"could not replace {self.path} ({exc})")
             return warnings
 
+    def write_behind(self, on_error: Callable[[str], None]) -> None:
+        """From now on set() saves in a thread of its own (param_file.WriteBehind) and returns at once; a failed
+        save is reported to on_error(text) instead of refusing the value. close() writes what is pending."""
+        if self.path is not None and self._writer is None:
+            self._writer = WriteBehind(self.path, on_error)
+
+    def close(self, timeout_s: float = 5.0) -> bool:
+        """Finish a pending write-behind save (False if it did not within timeout_s)."""
+        return self._writer.close(timeout_s) if self._writer is not None else True
+
     def _save(self, values: list[Value]) -> None:
         """Persist ``values`` (only those differing from the default; read-only ones never). Raises OSError."""
         assert self.path is not None
-        write_values(self.path, {s.name: v for s, v in zip(PARAMETERS, values, strict=True)
-                                 if not s.read_only and v != s.default})
+        changed = {s.name: v for s, v in zip(PARAMETERS, values, strict=True) if not s.read_only and v != s.default}
+        if self._writer is not None:
+            self._writer.submit(changed)
+        else:
+            write_values(self.path, changed)
 
     def get(self, name: str) -> Value:
         """Current value of ``name`` (in its unit)."""
@@ -228,7 +242,8 @@ class ParamStore:
 
     def set(self, name: str, value: object) -> Value:
         """Validate, persist, then store ``value``; returns what is stored (and echoed). On ParamError (refused
-        value or the file could not be written) nothing changes."""
+        value or the file could not be written) nothing changes. After write_behind() the save happens after the
+        return, and a failed save does not refuse the value."""
         spec = spec_for(name)
         if spec.read_only:
             raise ParamError(f"{spec.name} cannot be set: {spec.description}")

@@ -199,8 +199,9 @@ class ControlBridge(Bridge):
             self.channel.send(("event", severity, text))
         for seq in self.take_reached():
             self.channel.send(("reached", seq))
-        if self.state is not None and (time_s >= self._state_due_s or time_s < self._state_due_s - 1.0):
-            self._state_due_s = time_s + self.state_period_s
+        due, period = self._state_due_s, self.state_period_s
+        if self.state is not None and (time_s >= due - 1e-9 or time_s < due - 1.0):  # (a restarted physics)
+            self._state_due_s = due + period if 0.0 <= time_s - due < period else time_s + period
             self.channel.send_state(self.state)
         self.channel.flush()
 

@@ -30,6 +30,7 @@ from firmware_py.mavlink.params import ParamStore
 from firmware_py.mavlink.relay import Channel, EndpointBridge, RelayClosed
 
 CONFIG_TIMEOUT_S = 30.0
+PARAMS_CLOSE_S = 5.0  # wall s to finish a parameter save at exit (a slow disk)
 PR_SET_PDEATHSIG = 1
 
 
@@ -60,6 +61,12 @@ def serve(channel: Channel, parent_pid: int) -> int:
     warnings = params.load()
     bridge = EndpointBridge(channel)
     params.on_change = lambda name, value: channel.send(("params", {name: value}))
+
+    def save_failed(text: str) -> None:  # (in the writer's thread: the event queue is thread-safe)
+        log(text)
+        bridge.events.put((4, f"Parameters {text}"))  # MAV_SEVERITY_WARNING
+
+    params.write_behind(save_failed)
     try:
         endpoint = MavlinkEndpoint(config, bridge, params, lambda items: channel.send(("mission", items)), log)
     except LinkError as exc:
@@ -83,6 +90,8 @@ def serve(channel: Channel, parent_pid: int) -> int:
         endpoint.close()
     channel.send(("stats", endpoint.stats()))
     channel.flush()
+    if not params.close(PARAMS_CLOSE_S):
+        log(f"the parameter file could not be written within {PARAMS_CLOSE_S:g} s; the last change may be lost")
     return 0
 
 
