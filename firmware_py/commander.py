@@ -1,10 +1,13 @@
 """Commander: arming, flight modes and the position setpoint they produce; landed detection and auto-disarm.
 
 Works on sim time (the sensor frames' clock), never on the wall clock. World frame z up, metres.
+In OFFBOARD mode the setpoint is either a position and/or velocity (flown by the position loop) or an
+AttitudeTarget (which replaces the position loop's output); the newest one sent decides which.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from enum import Enum
 
@@ -53,6 +56,33 @@ class LandedState(Enum):
     LANDING = 4
 
 
+@dataclass(frozen=True)
+class AttitudeTarget:
+    """An offboard attitude setpoint: the thrust direction, heading and collective thrust to fly, instead of the
+    position loop's output (PX4's SET_ATTITUDE_TARGET; body rates are not part of it).
+
+    The flight controller flies the force thrust_n * (body z of `attitude`, world): on four rotors the nominal
+    attitude controller tracks `attitude`'s tilt and heading; after a rotor loss the reduced-attitude controller
+    tracks its body z only (yaw is given up). Both limit the tilt as they do for the position loop.
+    """
+
+    # Unit quaternion (w, x, y, z), body FLU -> world (x north, y west, z up), the convention of
+    # SensorFrame.attitude. None: keep level (body z up) at the heading the position loop flies.
+    attitude: tuple[float, float, float, float] | None
+    # Collective thrust along body z (N, >= 0). None: the hover thrust, the vehicle's weight (not tilt-compensated:
+    # at a tilt theta its vertical part is weight * cos(theta), so a tilted target sinks slowly).
+    thrust_n: float | None
+
+    def __post_init__(self) -> None:
+        if self.attitude is not None:
+            if len(self.attitude) != 4 or not all(math.isfinite(c) for c in self.attitude):
+                raise ValueError(f"attitude must be 4 finite numbers (w, x, y, z), got {self.attitude!r}")
+            if abs(math.sqrt(sum(c * c for c in self.attitude)) - 1.0) > 1e-6:
+                raise ValueError(f"attitude must be a unit quaternion, got {self.attitude!r}")
+        if self.thrust_n is not None and not (math.isfinite(self.thrust_n) and self.thrust_n >= 0.0):
+            raise ValueError(f"thrust_n must be a finite number >= 0 N, got {self.thrust_n!r}")
+
+
 _FLYING = frozenset(("TAKEOFF", "HOLD", "GOTO", "LAND", "OFFBOARD", "MISSION", "RETURN"))
 
 
@@ -84,6 +114,7 @@ class Commander:
     landing: bool = False  # descending to land (LAND, or the last leg of a mission or a return)
     offboard_position: np.ndarray | None = None  # OFFBOARD setpoint (m, world); None: velocity only
     offboard_velocity: np.ndarray | None = None  # OFFBOARD velocity setpoint / feed-forward (m/s, world)
+    offboard_attitude_target: AttitudeTarget | None = None  # OFFBOARD attitude setpoint; replaces the two above
     home: np.ndarray = field(default_factory=lambda: np.zeros(3))  # where the vehicle armed (m, world)
     reached: list[int] = field(default_factory=list)  # mission items (seq) reached; the reader clears it
     # After a landing: None = disarm at touchdown; > 0 = idle on the ground this long, then disarm (PX4's
@@ -104,6 +135,12 @@ class Commander:
     @property
     def flying(self) -> bool:
         return self.mode.name in _FLYING
+
+    @property
+    def attitude_target(self) -> AttitudeTarget | None:
+        """The attitude setpoint the flight controller flies now instead of the position loop's output: the
+        offboard one, in OFFBOARD mode only; None otherwise (the position loop flies `target`)."""
+        return self.offboard_attitude_target if self.mode is FlightMode.OFFBOARD else None
 
     @property
     def landed_state(self) -> LandedState:
@@ -190,19 +227,41 @@ class Commander:
 
     def offboard(self, position: np.ndarray, setpoint: np.ndarray | None, velocity: np.ndarray | None) -> None:
         """Follow offboard setpoints (position and/or velocity, world frame); from the ground, armed, too."""
-        if not self.armed:
-            raise CommandRefused("cannot enter offboard: disarmed")
+        self._check_offboard()
         if setpoint is None and velocity is None:
             raise CommandRefused("cannot enter offboard: no setpoint received")
         self.set_offboard_setpoint(setpoint, velocity)
+        self._enter_offboard(position)
+
+    def offboard_attitude(self, position: np.ndarray, target: AttitudeTarget) -> None:
+        """Follow an offboard attitude target (replacing the position loop's output); from the ground, armed, too."""
+        self._check_offboard()
+        self.set_offboard_attitude(target)
+        self._enter_offboard(position)
+
+    def _check_offboard(self) -> None:
+        if not self.armed:
+            raise CommandRefused("cannot enter offboard: disarmed")
+
+    def _enter_offboard(self, position: np.ndarray) -> None:
         self.target = position.copy()
         self._set_mode(FlightMode.OFFBOARD)
 
     def set_offboard_setpoint(self, setpoint: np.ndarray | None, velocity: np.ndarray | None) -> None:
+        """New offboard position (m, world) and/or velocity (m/s, world); the position loop flies them (an
+        attitude target flown until now is dropped)."""
         if setpoint is not None and setpoint[2] < self.ground_z_m:
             setpoint = np.array([setpoint[0], setpoint[1], self.ground_z_m])  # not below the ground
         self.offboard_position = None if setpoint is None else np.array(setpoint, dtype=float)
         self.offboard_velocity = None if velocity is None else np.array(velocity, dtype=float)
+        self.offboard_attitude_target = None
+
+    def set_offboard_attitude(self, target: AttitudeTarget) -> None:
+        """New offboard attitude target; it replaces the position loop's output (position and velocity setpoints
+        are dropped: while it is flown, `target` follows the vehicle)."""
+        self.offboard_attitude_target = target
+        self.offboard_position = None
+        self.offboard_velocity = None
 
     def start_mission(self, items: tuple[NavItem, ...], position: np.ndarray, takeoff_height_m: float,
                       start: int = 0) -> None:

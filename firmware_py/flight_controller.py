@@ -3,6 +3,8 @@
 Cascade per tick (default 500 Hz): commander (mode, setpoint) -> position loop (desired acceleration) ->
   nominal: attitude + rate control -> mixer           (four rotors)
   failure: reduced-attitude control (LQI or MPC)     (relaxed hover, yaw given up), after a spin-up phase
+An offboard attitude target (commander.attitude_target) replaces the position loop: the desired force is its
+thrust along its body z axis, and the nominal controller flies its heading.
 The same object is driven by the in-process runner, the SITL process and (later) the MAVLink endpoint.
 It sees only sensor frames and commands, never the simulator's state.
 """
@@ -14,8 +16,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from firmware_py.airframe import Airframe
-from firmware_py.commander import Commander, CommanderSettings, FlightMode
+from firmware_py.airframe import ROTOR_COUNT, Airframe
+from firmware_py.commander import AttitudeTarget, Commander, CommanderSettings, FlightMode
 from firmware_py.control.attitude import (
     AttitudeController,
     AttitudeGains,
@@ -23,6 +25,7 @@ from firmware_py.control.attitude import (
     desired_rotation,
     limit_tilt,
     quat_to_matrix,
+    yaw_of,
 )
 from firmware_py.control.hover import HoverError
 from firmware_py.control.position import PositionController, PositionGains, thrust_vector
@@ -154,6 +157,11 @@ class FlightController:
     def offboard(self, setpoint: np.ndarray | None, velocity: np.ndarray | None) -> None:
         self.commander.offboard(self.last_position, setpoint, velocity)
 
+    def offboard_attitude(self, target: AttitudeTarget) -> None:
+        """Enter OFFBOARD flying an attitude target instead of the position loop (update it with
+        commander.set_offboard_attitude; a position or velocity setpoint returns to the position loop)."""
+        self.commander.offboard_attitude(self.last_position, target)
+
     def report_failure(self, rotors: set[int] | frozenset[int]) -> None:
         """A propeller loss is known to the supervisor (annunciated, as the paper assumes)."""
         if self.supervisor.report_failure(frozenset(rotors), self.time_s):
@@ -199,12 +207,17 @@ class FlightController:
         if self.detector is not None:
             self._detect(sensor)
         R = quat_to_matrix(sensor.attitude)
-        self.position.limit_speed(cmdr.speed_limit_m_s())
-        accel = self.position.update(pos, vel, cmdr.target, self.dt, velocity_ff=cmdr.velocity_ff)
-        force = thrust_vector(accel, self.airframe.mass_kg)
+        attitude_target = cmdr.attitude_target
+        if attitude_target is None:
+            self.position.limit_speed(cmdr.speed_limit_m_s())
+            accel = self.position.update(pos, vel, cmdr.target, self.dt, velocity_ff=cmdr.velocity_ff)
+            force = thrust_vector(accel, self.airframe.mass_kg)
+            yaw = self.yaw_setpoint
+        else:  # the position loop rests (its integrator kept) while an attitude target is flown
+            force, yaw = self._attitude_target_force(attitude_target)
         config = self.supervisor.configuration
         if config is Configuration.NOMINAL:
-            thrust = self._nominal(R, sensor.angular_rate_rad_s, force)
+            thrust = self._nominal(R, sensor.angular_rate_rad_s, force, yaw)
         elif config is Configuration.UNCONTROLLABLE:
             thrust = np.zeros(4)
         else:
@@ -225,9 +238,22 @@ class FlightController:
             self.events.append((self.time_s, f"failure detected: rotor {rotors} (IMU wrench residual)"))
             self.report_failure(found)
 
-    def _nominal(self, R: np.ndarray, rate: np.ndarray, force: np.ndarray) -> np.ndarray:
+    def _attitude_target_force(self, target: AttitudeTarget) -> tuple[np.ndarray, float]:
+        """(force N world, heading rad) that fly an attitude target: thrust along the target's body z; its heading
+        (body x, counter-clockwise from north), with which desired_rotation rebuilds the target's full attitude.
+        Thrust None is the weight; attitude None is level at yaw_setpoint. A thrust below the least the four
+        running rotors give (4 thrust_min_n) is flown as that least, which also keeps the direction defined."""
+        a = self.airframe
+        thrust = a.weight_n if target.thrust_n is None else max(target.thrust_n, ROTOR_COUNT * a.thrust_min_n)
+        if target.attitude is None:
+            return np.array([0.0, 0.0, thrust]), self.yaw_setpoint
+        R_target = quat_to_matrix(np.array(target.attitude))
+        return thrust * R_target[:, 2], yaw_of(R_target)
+
+    def _nominal(self, R: np.ndarray, rate: np.ndarray, force: np.ndarray, yaw: float) -> np.ndarray:
+        """Rotor thrusts (N) on four rotors for a desired force (N, world) and heading (rad)."""
         direction = limit_tilt(force, self.settings.attitude.max_tilt_rad)
-        R_des = desired_rotation(direction, self.yaw_setpoint)
+        R_des = desired_rotation(direction, yaw)
         torque = self.attitude.torque(R, rate, R_des)
         # Thrust along body z whose vertical part matches the demand.
         total = float(force @ R[:, 2])
