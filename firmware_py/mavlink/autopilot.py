@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from firmware_py.commander import CommandRefused, FlightMode
+from firmware_py.commander import AttitudeTarget, CommandRefused, FlightMode
 from firmware_py.flight_controller import FlightController
 from firmware_py.frames import ActuatorFrame, SensorFrame
 from firmware_py.mavlink.bridge import Bridge, VehicleState
@@ -240,16 +240,28 @@ class Autopilot:
         sp = self._offboard_setpoint
         if sp is None:
             return S.MAV_RESULT_DENIED, "Offboard denied: no setpoint stream (send setpoints above 2 Hz first)"
-        self.fc.offboard(*sp)
+        if isinstance(sp, AttitudeTarget):
+            self.fc.offboard_attitude(sp)
+        else:
+            self.fc.offboard(*sp)
         self._offboard_lost = False
         return S.MAV_RESULT_ACCEPTED, ""
 
-    _offboard_setpoint: tuple[np.ndarray | None, np.ndarray | None] | None = None
+    # The newest offboard setpoint, position/velocity or attitude (the one OFFBOARD starts with); None once lost.
+    _offboard_setpoint: tuple[np.ndarray | None, np.ndarray | None] | AttitudeTarget | None = None
 
     def _do_setpoint(self, position: np.ndarray | None, velocity: np.ndarray | None) -> tuple[int, str]:
         self._offboard_setpoint = (position, velocity)
         if self.fc.commander.mode is FlightMode.OFFBOARD:
             self.fc.commander.set_offboard_setpoint(position, velocity)
+        return S.MAV_RESULT_ACCEPTED, ""
+
+    def _do_attitude_setpoint(self, target: AttitudeTarget) -> tuple[int, str]:
+        """SET_ATTITUDE_TARGET: like _do_setpoint, an offboard setpoint (for entering OFFBOARD and for
+        COM_OF_LOSS_T); in OFFBOARD it replaces the position loop until a position or velocity setpoint comes."""
+        self._offboard_setpoint = target
+        if self.fc.commander.mode is FlightMode.OFFBOARD:
+            self.fc.commander.set_offboard_attitude(target)
         return S.MAV_RESULT_ACCEPTED, ""
 
     def _do_terminate(self) -> tuple[int, str]:

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from firmware_py.airframe import ROTOR_COUNT
 from firmware_py.mavlink import telemetry
 from firmware_py.mavlink.autopilot import LinkWatch
 from firmware_py.mavlink.bridge import Bridge, Request, VehicleState
@@ -30,7 +31,7 @@ from firmware_py.mavlink.geo import Home
 from firmware_py.mavlink.link import Address, Link, LinkConfig, mavlink
 from firmware_py.mavlink.mission import MissionProtocol
 from firmware_py.mavlink.mission_items import MissionItem
-from firmware_py.mavlink.offboard import SetpointError, SetpointRate, decode_setpoint
+from firmware_py.mavlink.offboard import SetpointError, SetpointRate, decode_attitude_target, decode_setpoint
 from firmware_py.mavlink.param_protocol import handle_param_message
 from firmware_py.mavlink.params import ParamStore
 
@@ -151,6 +152,8 @@ class MavlinkEndpoint:
                 self.counts["ignored"] += 1
         elif kind in ("SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT"):
             self._setpoint(msg)
+        elif kind == "SET_ATTITUDE_TARGET":
+            self._attitude_setpoint(msg)
         elif kind == "PING":
             if msg.target_system == 0:
                 link.send(S.MAVLink_ping_message(msg.time_usec, msg.seq, msg.get_srcSystem(),
@@ -161,8 +164,6 @@ class MavlinkEndpoint:
         elif kind == "FILE_TRANSFER_PROTOCOL":
             self._ftp_nak(msg, link, addr)
         else:
-            if kind == "SET_ATTITUDE_TARGET":
-                self._warn_once(kind, "SET_ATTITUDE_TARGET is not supported: send position or velocity setpoints")
             self.counts["ignored"] += 1
 
     def _setpoint(self, msg: mavlink.MAVLink_message) -> None:
@@ -178,6 +179,22 @@ class MavlinkEndpoint:
         self.rates.mark()
         self.watch.last_setpoint_wall_s = time.monotonic()
         self.bridge.post(Request("setpoint", setpoint))
+
+    def _attitude_setpoint(self, msg: mavlink.MAVLink_message) -> None:
+        """SET_ATTITUDE_TARGET: decoded, refused ones counted in bad_setpoint; valid ones keep the offboard stream
+        live (entering OFFBOARD, COM_OF_LOSS_T) like position setpoints."""
+        state = self.bridge.state
+        if state is None:
+            return
+        try:
+            target = decode_attitude_target(msg, ROTOR_COUNT * state.thrust_max_n)
+        except SetpointError as exc:
+            self.counts["bad_setpoint"] += 1
+            self._warn_once(f"attitude {exc}", f"Offboard attitude refused: {exc}")
+            return
+        self.rates.mark()
+        self.watch.last_setpoint_wall_s = time.monotonic()
+        self.bridge.post(Request("attitude_setpoint", (target,)))
 
     def _ftp_nak(self, msg: mavlink.MAVLink_message, link: Link, addr: Address) -> None:
         """No MAVLink FTP here: NAK every request, so clients fall back to the parameter protocol."""
