@@ -12,7 +12,8 @@ import time
 import pytest
 from mavlink_helpers import ACK_LIMIT_S, timed_ack
 
-from fcsim.testing import start_sitl
+from fcsim.testing import free_udp_port, start_sitl
+from firmware_py.airframe import ROTOR_COUNT, load_airframe
 from firmware_py.mavlink.px4_modes import Px4Mode
 from firmware_py.mavlink.telemetry import EscStatus
 from gcs_scripts.client import M, VehicleError, connect
@@ -239,3 +240,56 @@ def test_ping_and_timesync_are_answered(vehicle):
     vehicle.conn.mav.timesync_send(0, 987654321)
     sync = vehicle.wait_message("TIMESYNC", 2.0, lambda m: m.ts1 == 987654321)
     assert sync.tc1 > 0
+
+
+ATTITUDE_TEST_INSTANCE = 50  # an instance number no other test run uses now (they stay within 0..44)
+
+
+def test_offboard_attitude_target_then_position_setpoints_then_its_loss():
+    """SET_ATTITUDE_TARGET: a refused one says why; a stream enters OFFBOARD, and 5 deg nose down at hover thrust
+    flies north; position setpoints take over and stop the vehicle; an attitude stream that stops is a setpoint
+    loss (COM_OF_LOSS_T). The API link sends to a free port (--api-target): instance 50's default 14590 is
+    instance 10's own API port."""
+    api_port = free_udp_port()
+    airframe = load_airframe("mueller2014")
+    hover = airframe.weight_n / (ROTOR_COUNT * airframe.thrust_max_n)  # normalised thrust
+    nose_down = [math.cos(math.radians(-2.5)), 0.0, math.sin(math.radians(-2.5)), 0.0]  # pitch -5 deg, FRD/NED
+    with (start_sitl(instance=ATTITUDE_TEST_INSTANCE, extra=("--api-target", f"127.0.0.1:{api_port}")) as sitl,
+          connect(f"udpin:127.0.0.1:{api_port}", sysid=sitl.sysid) as v):
+        v.arm()
+        v.takeoff(1.5)
+        v.wait_height(1.5, 0.1, 30)
+
+        def attitude(q: list[float], thrust: float = hover) -> None:
+            v.conn.mav.set_attitude_target_send(0, v.sysid, 1, 0b111, q, 0, 0, 0, thrust)  # body rates ignored
+
+        def stream(send, seconds: float) -> None:
+            until = v.time_s + seconds
+            while v.time_s < until:
+                send()
+                v.pump(0.05)
+
+        attitude([2.0, 0.0, 0.0, 0.0])
+        v.wait(lambda: any("attitude refused" in t for _, _, t in v.statustexts), 3.0,
+               "a STATUSTEXT refusing the quaternion of norm 2")
+        attitude(nose_down)
+        v.set_mode(Px4Mode.OFFBOARD)
+        stream(lambda: attitude(nose_down), 2.0)
+        assert v.mode == "OFFBOARD"
+        assert v.latest["LOCAL_POSITION_NED"].vx > 0.8, v.latest["LOCAL_POSITION_NED"]  # g tan 5 deg for 2 s: 1.7
+        north, east, down = v.position_ned()
+        target = (north + 1.0, east, down)
+
+        def position() -> None:
+            v.conn.mav.set_position_target_local_ned_send(0, v.sysid, 1, M.MAV_FRAME_LOCAL_NED, 0x0DF8, *target,
+                                                          0, 0, 0, 0, 0, 0, 0, 0)
+
+        deadline = time.monotonic() + 20
+        while math.dist(v.position_ned(), target) > 0.15:
+            assert time.monotonic() < deadline, v.position_ned()
+            position()
+            v.pump(0.05)
+        assert v.mode == "OFFBOARD"
+        stream(lambda: attitude([1.0, 0.0, 0.0, 0.0]), 0.5)  # level at hover thrust, then silence
+        v.wait(lambda: v.mode == "LOITER", 3.0, "the offboard-loss failsafe to hold")
+        assert any("offboard setpoints lost" in t for _, _, t in v.statustexts)
