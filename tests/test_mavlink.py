@@ -12,7 +12,7 @@ import time
 import pytest
 from mavlink_helpers import ACK_LIMIT_S, timed_ack
 
-from fcsim.testing import free_udp_port, start_sitl
+from fcsim.testing import start_sitl
 from firmware_py.airframe import ROTOR_COUNT, load_airframe
 from firmware_py.mavlink.px4_modes import Px4Mode
 from firmware_py.mavlink.telemetry import EscStatus
@@ -245,20 +245,16 @@ def test_ping_and_timesync_are_answered(vehicle):
     assert sync.tc1 > 0
 
 
-ATTITUDE_TEST_INSTANCE = 50  # an instance number no other test run uses now (they stay within 0..44)
 
 
 def test_offboard_attitude_target_then_position_setpoints_then_its_loss():
     """SET_ATTITUDE_TARGET: a refused one says why; a stream enters OFFBOARD, and 5 deg nose down at hover thrust
     flies north; position setpoints take over and stop the vehicle; an attitude stream that stops is a setpoint
-    loss (COM_OF_LOSS_T). The API link sends to a free port (--api-target): instance 50's default 14590 is
-    instance 10's own API port."""
-    api_port = free_udp_port()
+    loss (COM_OF_LOSS_T)."""
     airframe = load_airframe("mueller2014")
     hover = airframe.weight_n / (ROTOR_COUNT * airframe.thrust_max_n)  # normalised thrust
     nose_down = [math.cos(math.radians(-2.5)), 0.0, math.sin(math.radians(-2.5)), 0.0]  # pitch -5 deg, FRD/NED
-    with (start_sitl(instance=ATTITUDE_TEST_INSTANCE, extra=("--api-target", f"127.0.0.1:{api_port}")) as sitl,
-          connect(f"udpin:127.0.0.1:{api_port}", sysid=sitl.sysid) as v):
+    with start_sitl() as sitl, connect(sitl.pymavlink_url, sysid=sitl.sysid) as v:
         v.arm()
         v.takeoff(1.5)
         v.wait_height(1.5, 0.1, 30)

@@ -45,6 +45,7 @@ FTP_NAK, FTP_ERROR_FILE_NOT_FOUND = 129, 10  # MAVProxy falls back to PARAM_REQU
 CAPABILITIES = (S.MAV_PROTOCOL_CAPABILITY_MISSION_INT | S.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
                 | S.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
                 | S.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+                | S.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
                 | S.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT | S.MAV_PROTOCOL_CAPABILITY_MAVLINK2
                 | S.MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION)
 FLIGHT_SW_VERSION = (0 << 24) | (1 << 16) | (0 << 8) | 255  # 0.1.0, release
@@ -147,10 +148,8 @@ class MavlinkEndpoint:
         elif kind.startswith("MISSION_"):
             if not self.mission.handle(msg, (link, addr)):
                 self.counts["ignored"] += 1
-        elif kind in ("SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT"):
+        elif kind in ("SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT", "SET_ATTITUDE_TARGET"):
             self._setpoint(msg)
-        elif kind == "SET_ATTITUDE_TARGET":
-            self._attitude_setpoint(msg)
         elif kind == "PING":
             if msg.target_system == 0:
                 link.send(S.MAVLink_ping_message(msg.time_usec, msg.seq, msg.get_srcSystem(),
@@ -164,34 +163,27 @@ class MavlinkEndpoint:
             self.counts["ignored"] += 1
 
     def _setpoint(self, msg: mavlink.MAVLink_message) -> None:
+        """SET_POSITION_TARGET_LOCAL_NED / _GLOBAL_INT (position, velocity) and SET_ATTITUDE_TARGET (attitude,
+        thrust): refused ones are counted in bad_setpoint; valid ones keep the offboard stream live (entering
+        OFFBOARD, COM_OF_LOSS_T)."""
         state = self.bridge.state
         if state is None:
             return
+        attitude = msg.get_type() == "SET_ATTITUDE_TARGET"
         try:
-            setpoint = decode_setpoint(msg, self.config.home, state.ground_z_m)
+            if attitude:
+                target = decode_attitude_target(msg, ROTOR_COUNT * state.thrust_max_n)
+                request = Request("attitude_setpoint", (target,))
+            else:
+                request = Request("setpoint", decode_setpoint(msg, self.config.home, state.ground_z_m))
         except SetpointError as exc:
+            what = "attitude" if attitude else "setpoint"
             self.counts["bad_setpoint"] += 1
-            self._warn_once(f"setpoint {exc}", f"Offboard setpoint refused: {exc}")
+            self._warn_once(f"{what} {exc}", f"Offboard {what} refused: {exc}")
             return
         self.rates.mark()
         self.watch.last_setpoint_wall_s = time.monotonic()
-        self.bridge.post(Request("setpoint", setpoint))
-
-    def _attitude_setpoint(self, msg: mavlink.MAVLink_message) -> None:
-        """SET_ATTITUDE_TARGET: decoded, refused ones counted in bad_setpoint; valid ones keep the offboard stream
-        live (entering OFFBOARD, COM_OF_LOSS_T) like position setpoints."""
-        state = self.bridge.state
-        if state is None:
-            return
-        try:
-            target = decode_attitude_target(msg, ROTOR_COUNT * state.thrust_max_n)
-        except SetpointError as exc:
-            self.counts["bad_setpoint"] += 1
-            self._warn_once(f"attitude {exc}", f"Offboard attitude refused: {exc}")
-            return
-        self.rates.mark()
-        self.watch.last_setpoint_wall_s = time.monotonic()
-        self.bridge.post(Request("attitude_setpoint", (target,)))
+        self.bridge.post(request)
 
     def _ftp_nak(self, msg: mavlink.MAVLink_message, link: Link, addr: Address) -> None:
         """No MAVLink FTP here: NAK every request, so clients fall back to the parameter protocol."""

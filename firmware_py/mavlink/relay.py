@@ -38,7 +38,7 @@ SOCKET_BUFFER_BYTES = 1 << 20
 MAX_BACKLOG = 4096  # messages waiting for a peer that does not read; beyond it the oldest are dropped (counted)
 MAX_RECEIVE = 512  # datagrams read per call: a burst cannot hold a tick for long
 WATCH_EVERY_S = 0.05  # wall s between two updates of the link-loss times (they are also sent before a request)
-SUPERSEDED = ("setpoint",)  # requests of which only the newest of one poll is worth carrying out
+SETPOINTS = ("setpoint", "attitude_setpoint")  # offboard setpoints: only the newest of one poll is carried out
 
 
 class RelayClosed(ConnectionError):
@@ -167,7 +167,7 @@ class ControlBridge(Bridge):
         verb = message[0]
         if verb == "request":
             _, ident, what, args, posted = message
-            if what == "setpoint":
+            if what in SETPOINTS:
                 self.watch.last_setpoint_wall_s = posted
             if not ident:
                 return Request(what, args, None, posted)
@@ -222,16 +222,16 @@ class ControlBridge(Bridge):
 
 
 class EndpointBridge(Bridge):
-    """The endpoint's side: `post` sends a request (a setpoint waits for the end of the poll, superseded by a
-    newer one); `pump()` at the start of a poll reads the newest state, events, reached items and replies;
-    `flush()` at its end sends what waits."""
+    """The endpoint's side: `post` sends a request (an offboard setpoint waits for the end of the poll or the next
+    command, superseded by a newer one); `pump()` at the start of a poll reads the newest state, events, reached
+    items and replies; `flush()` at its end sends what waits."""
 
     def __init__(self, channel: Channel) -> None:
         super().__init__()
         self.channel = channel
         self._next_id = 0
         self._replies: dict[int, Request] = {}
-        self._superseded: dict[str, Request] = {}
+        self._setpoint: Request | None = None  # the newest offboard setpoint of this poll, not sent yet
         self._watch_sent: tuple = (None, None)
         self._watch_sent_wall_s = 0.0
         self.state_period_s: float | None = None
@@ -239,10 +239,10 @@ class EndpointBridge(Bridge):
 
     def post(self, request: Request) -> None:
         request.posted_wall_s = request.posted_wall_s or time.monotonic()
-        if request.verb in SUPERSEDED:
-            self._superseded[request.verb] = request
+        if request.verb in SETPOINTS:
+            self._setpoint = request
             return
-        self._send_superseded()
+        self._send_setpoint()
         self._send_watch(force=True)  # the loop must know the link times the request was posted with
         self._send(request)
 
@@ -254,10 +254,10 @@ class EndpointBridge(Bridge):
             self._replies[ident] = request
         self.channel.send(("request", ident, request.verb, request.args, request.posted_wall_s))
 
-    def _send_superseded(self) -> None:
-        for request in self._superseded.values():
-            self._send(request)
-        self._superseded.clear()
+    def _send_setpoint(self) -> None:
+        if self._setpoint is not None:
+            self._send(self._setpoint)
+            self._setpoint = None
 
     def _send_watch(self, force: bool = False) -> None:
         now = time.monotonic()
@@ -290,6 +290,6 @@ class EndpointBridge(Bridge):
                 self.stopping = True
 
     def flush(self) -> None:
-        self._send_superseded()
+        self._send_setpoint()
         self._send_watch()
         self.channel.flush()
