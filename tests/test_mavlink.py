@@ -245,8 +245,6 @@ def test_ping_and_timesync_are_answered(vehicle):
     assert sync.tc1 > 0
 
 
-
-
 def test_offboard_attitude_target_then_position_setpoints_then_its_loss():
     """SET_ATTITUDE_TARGET: a refused one says why; a stream enters OFFBOARD, and 5 deg nose down at hover thrust
     flies north; position setpoints take over and stop the vehicle; an attitude stream that stops is a setpoint
