@@ -26,6 +26,24 @@ class SensorFrame:
     rotor_speed_rad_s: np.ndarray  # (4,) rad/s, |Omega_i| from ESC telemetry
 
 
+@dataclass(frozen=True)
+class TruthFrame:
+    """The simulator's true state at one tick, without sensor noise: for logs, tests and ground-truth telemetry
+    (MAVLink HIL_STATE_QUATERNION), never for control. Same frames and units as SensorFrame.
+
+    Frozen: the fields cannot be rebound; the arrays themselves stay ordinary (writable) numpy arrays.
+    """
+
+    seq: int  # tick counter of the SensorFrame of the same tick
+    time_s: float  # sim time, s
+    position_m: np.ndarray  # (3,) m, world (x north, y west, z up), centre of mass
+    velocity_m_s: np.ndarray  # (3,) m/s, world
+    attitude: np.ndarray  # (4,) unit quaternion (w, x, y, z), body FLU -> world
+    angular_rate_rad_s: np.ndarray  # (3,) rad/s, body FLU
+    specific_force_m_s2: np.ndarray  # (3,) m/s^2, body FLU: what a perfect accelerometer reads (+g on z at rest)
+    rotor_speed_rad_s: np.ndarray  # (4,) rad/s, |Omega_i| of rotors 1..4
+
+
 @dataclass
 class ActuatorFrame:
     """The flight controller's rotor commands for one tick, with the status a simulator logs beside them."""

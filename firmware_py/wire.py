@@ -9,6 +9,13 @@ with the reason; nothing is half-read.
   FAULT     (anyone -> physics, FC)  rotor (1-4), effectiveness lambda (0 lost .. 1 healthy), annunciate flag
   EVENT     (FC -> anyone)   sim time t (s) + UTF-8 text (variable length, at most MAX_TEXT bytes)
   END       (physics -> FC, on the sensors key)  no body: the run is over
+  TRUTH     (physics -> anyone)  sim time t (s) + TruthFrame arrays, laid out as SENSORS: the true state without
+            sensor noise (logs, tests, ground-truth telemetry); 100 Hz of sim time, published without waiting,
+            so a receiver may miss some
+
+SENSORS and TRUTH bodies: t, position (3, m, world), velocity (3, m/s, world), attitude quaternion (4, w x y z,
+body -> world), angular rate (3, rad/s, body), specific force (3, m/s^2, body), rotor speeds (4, rad/s): 21
+doubles; a non-finite one rejects the frame.
 """
 
 from __future__ import annotations
@@ -19,7 +26,7 @@ from enum import IntEnum
 
 import numpy as np
 
-from firmware_py.frames import ActuatorFrame, SensorFrame
+from firmware_py.frames import ActuatorFrame, SensorFrame, TruthFrame
 
 MAGIC = b"FCSM"
 VERSION = 1
@@ -33,13 +40,15 @@ class Kind(IntEnum):
     FAULT = 3
     EVENT = 4
     END = 5  # physics -> FC on the sensors key: the run is over (not a loss of the physics process)
+    TRUTH = 6  # physics -> anyone on the truth key: the true state (no sensor noise)
 
 
 class WireError(ValueError):
     """A payload that is not a valid frame of the expected kind (the message says why)."""
 
 
-_SENSORS = struct.Struct("<d20d")  # t, position 3, velocity 3, quaternion 4, rate 3, specific force 3, speeds 4
+# SENSORS and TRUTH: t, position 3, velocity 3, quaternion 4, rate 3, specific force 3, speeds 4
+_STATE = struct.Struct("<d20d")
 _ACTUATORS = struct.Struct("<d4d3d3d??BB")  # t, thrust 4, n_body 3, n_bar 3, armed, flying, mode, configuration
 _ACTUATOR_DOUBLES = 11
 _FAULT = struct.Struct("<Bd?")  # rotor, effectiveness, annunciated
@@ -93,10 +102,19 @@ def encode_end(seq: int) -> bytes:
 _TIME = struct.Struct("<d")
 
 
-def encode_sensors(frame: SensorFrame) -> bytes:
+def _encode_state(kind: Kind, frame: SensorFrame | TruthFrame) -> bytes:
+    """A SENSORS or TRUTH payload: the two frame types have the same fields in the same order."""
     arrays = np.concatenate((frame.position_m, frame.velocity_m_s, frame.attitude, frame.angular_rate_rad_s,
                              frame.specific_force_m_s2, frame.rotor_speed_rad_s))
-    return _header(Kind.SENSORS, frame.seq) + _TIME.pack(frame.time_s) + arrays.astype("<f8").tobytes()
+    return _header(kind, frame.seq) + _TIME.pack(frame.time_s) + arrays.astype("<f8").tobytes()
+
+
+def encode_sensors(frame: SensorFrame) -> bytes:
+    return _encode_state(Kind.SENSORS, frame)
+
+
+def encode_truth(frame: TruthFrame) -> bytes:
+    return _encode_state(Kind.TRUTH, frame)
 
 
 def _doubles(body: memoryview, count: int = -1) -> np.ndarray:
@@ -105,12 +123,23 @@ def _doubles(body: memoryview, count: int = -1) -> np.ndarray:
     return np.frombuffer(body, dtype="<f8", count=count).copy()
 
 
-def decode_sensors(payload: bytes) -> SensorFrame:
-    seq, body = _body(payload, Kind.SENSORS, _SENSORS.size)
+def _decode_state(payload: bytes, kind: Kind) -> tuple[int, np.ndarray]:
+    """(seq, the body's 21 doubles) of a SENSORS or TRUTH payload; non-finite values are rejected."""
+    seq, body = _body(payload, kind, _STATE.size)
     v = _doubles(body)
     if not np.isfinite(v.sum()):
-        raise WireError("SENSORS: non-finite values")
+        raise WireError(f"{kind.name}: non-finite values")
+    return seq, v
+
+
+def decode_sensors(payload: bytes) -> SensorFrame:
+    seq, v = _decode_state(payload, Kind.SENSORS)
     return SensorFrame(seq, float(v[0]), v[1:4], v[4:7], v[7:11], v[11:14], v[14:17], v[17:21])
+
+
+def decode_truth(payload: bytes) -> TruthFrame:
+    seq, v = _decode_state(payload, Kind.TRUTH)
+    return TruthFrame(seq, float(v[0]), v[1:4], v[4:7], v[7:11], v[11:14], v[14:17], v[17:21])
 
 
 def encode_actuators(frame: ActuatorFrame, time_s: float) -> bytes:

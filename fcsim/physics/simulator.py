@@ -14,7 +14,7 @@ import numpy as np
 from fcsim.physics import dynamics as dyn
 from fcsim.physics.environment import NO_NOISE, GustProcess, SensorNoise, Wind
 from firmware_py.airframe import Airframe
-from firmware_py.frames import SensorFrame
+from firmware_py.frames import SensorFrame, TruthFrame
 
 PHYSICS_RATE_HZ = 1000
 
@@ -142,14 +142,22 @@ class Simulator:
         """Thrust each rotor produces now, after propeller effectiveness (N)."""
         return self.state[13:17] * self.effectiveness
 
+    def _readings(self, draws: np.ndarray, sigma: np.ndarray) -> tuple[np.ndarray, ...]:
+        """dyn.sensor_readings of the current state: (position, velocity, attitude, rate, specific force, rotor
+        speeds); draws (15,) standard normals scaled by sigma (5,), both zero for the truth."""
+        return dyn.sensor_readings(self.state, self.effectiveness, self.params, self._wind, draws, sigma)
+
     def specific_force_body(self) -> np.ndarray:
         """Accelerometer truth: (acceleration + g e3) in body axes (m/s^2), contact and drag included."""
-        return dyn.sensor_readings(self.state, self.effectiveness, self.params, self._wind, _NO_DRAWS, _NO_SIGMA)[4]
+        return self._readings(_NO_DRAWS, _NO_SIGMA)[4]
 
     def sensor_frame(self, seq: int) -> SensorFrame:
         """Noisy measurements of the current state (the flight controller's only view of it)."""
         draws = self._sensor_rng.standard_normal(15) if self._noisy else _NO_DRAWS
-        pos, vel, quat, rate, accel, speeds = dyn.sensor_readings(
-            self.state, self.effectiveness, self.params, self._wind, draws, self._sigma
-        )
-        return SensorFrame(seq, self.time_s, pos, vel, quat, rate, accel, speeds)
+        return SensorFrame(seq, self.time_s, *self._readings(draws, self._sigma))
+
+    def truth_frame(self, seq: int) -> TruthFrame:
+        """The current state without sensor noise (the sensor frame's readings with zero noise): position,
+        velocity (world), unit attitude quaternion, body rates, specific force (body), rotor speeds.
+        Draws no random numbers and changes nothing, so calling it does not alter a seeded run."""
+        return TruthFrame(seq, self.time_s, *self._readings(_NO_DRAWS, _NO_SIGMA))

@@ -1,0 +1,117 @@
+"""The truth key fcsim/<instance>/truth: TRUTH wire frames and Simulator.truth_frame (the state without sensor
+noise). Helpers come from test_sitl.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import struct
+
+import numpy as np
+import pytest
+from test_sitl import HEADER, _bad_variants, _sensor_frame
+
+from fcsim.physics.environment import TYPICAL_NOISE
+from fcsim.physics.simulator import Simulator
+from fcsim.runner import CONTROL_PERIOD_S
+from firmware_py import wire
+from firmware_py.airframe import load_airframe
+from firmware_py.frames import TruthFrame
+
+FIELDS = ("position_m", "velocity_m_s", "attitude", "angular_rate_rad_s", "specific_force_m_s2", "rotor_speed_rad_s")
+
+
+def _truth_frame(seq: int = 5, position: tuple[float, float, float] = (1.0, -2.0, 3.0)) -> TruthFrame:
+    return TruthFrame(seq, 0.01, np.array(position), np.array([0.5, 0.0, -0.25]), np.array([0.5, 0.5, 0.5, 0.5]),
+                      np.array([0.01, -0.02, 0.03]), np.array([0.0, 0.1, 9.81]), np.array([400.0, 410.0, 0.0, 420.0]))
+
+
+# --- wire ----------------------------------------------------------------------------------------------------------
+def test_wire_truth_round_trip():
+    frame = _truth_frame(seq=2**40 + 5)
+    payload = wire.encode_truth(frame)
+    assert len(payload) == HEADER + 21 * 8 and wire.kind_of(payload) is wire.Kind.TRUTH
+    back = wire.decode_truth(payload)
+    assert isinstance(back, TruthFrame) and back.seq == frame.seq and back.time_s == frame.time_s
+    for name in FIELDS:
+        got = getattr(back, name)
+        assert np.array_equal(got, getattr(frame, name)), name
+        assert got.flags.writeable, name  # an ordinary array (numba sees one array type)
+
+
+def test_wire_truth_rejects_bad_frames_with_the_reason():
+    good = wire.encode_truth(_truth_frame())
+    non_finite = wire.encode_truth(_truth_frame(position=(0.0, math.nan, 0.0)))
+    for payload, why in _bad_variants(good, wire.Kind.TRUTH, non_finite):
+        with pytest.raises(wire.WireError, match=re.escape(why)):
+            wire.decode_truth(payload)
+    with pytest.raises(wire.WireError, match="TRUTH: non-finite values"):
+        wire.decode_truth(wire.encode_truth(_truth_frame(position=(math.inf, 0.0, 0.0))))
+    # Same layout as SENSORS, but never taken for one, either way round.
+    with pytest.raises(wire.WireError, match="expected a TRUTH frame, got kind 1"):
+        wire.decode_truth(wire.encode_sensors(_sensor_frame()))
+    with pytest.raises(wire.WireError, match="expected a SENSORS frame, got kind 6"):
+        wire.decode_sensors(good)
+    with pytest.raises(wire.WireError, match="kind 99"):
+        wire.decode_truth(good[:6] + struct.pack("<H", 99) + good[8:])
+
+
+# --- Simulator.truth_frame -----------------------------------------------------------------------------------------
+def _flying(seed: int = 3, noise=TYPICAL_NOISE) -> Simulator:
+    """A simulator in hover with uneven thrust for a while: moving, turning, its rotors at different speeds."""
+    airframe = load_airframe("mueller2014")
+    sim = Simulator(airframe, seed=seed, noise=noise)
+    sim.place_in_hover((1.0, 2.0, 3.0))
+    sim.advance(airframe.weight_n / 4 * np.array([1.05, 0.95, 1.02, 0.99]), 0.1)
+    return sim
+
+
+def test_truth_frame_is_the_state_without_the_sensor_noise():
+    sim = _flying()
+    s = sim.state
+    truth, sensors = sim.truth_frame(50), sim.sensor_frame(50)
+    assert truth.seq == 50 and truth.time_s == sim.time_s == pytest.approx(0.1)
+    assert np.array_equal(truth.position_m, s[0:3])
+    assert np.array_equal(truth.velocity_m_s, s[3:6])
+    assert np.array_equal(truth.angular_rate_rad_s, s[10:13])
+    assert np.allclose(truth.attitude, s[6:10] / np.linalg.norm(s[6:10]), rtol=0, atol=1e-15)
+    assert np.linalg.norm(truth.attitude) == pytest.approx(1.0, abs=1e-15)
+    assert np.array_equal(truth.specific_force_m_s2, sim.specific_force_body())
+    assert np.linalg.norm(truth.angular_rate_rad_s) > 0.01 and np.ptp(truth.rotor_speed_rad_s) > 1.0  # not trivial
+    # The noisy sensors differ from the truth in every noisy reading; rotor speeds carry no noise.
+    for name in FIELDS[:5]:
+        assert not np.array_equal(getattr(sensors, name), getattr(truth, name)), name
+    assert np.array_equal(sensors.rotor_speed_rad_s, truth.rotor_speed_rad_s)
+
+
+def test_truth_frame_equals_the_sensor_frame_of_a_noise_free_simulator():
+    from fcsim.physics.environment import NO_NOISE
+
+    sim = _flying(noise=NO_NOISE)
+    truth, sensors = sim.truth_frame(7), sim.sensor_frame(7)
+    for name in FIELDS:
+        assert np.array_equal(getattr(truth, name), getattr(sensors, name)), name
+
+
+def test_truth_at_rest_on_the_ground_reads_plus_g_up():
+    sim = Simulator(load_airframe("mueller2014"), noise=TYPICAL_NOISE)
+    sim.advance(np.zeros(4), 0.5)
+    truth = sim.truth_frame(250)
+    assert np.allclose(truth.specific_force_m_s2, [0.0, 0.0, 9.81], atol=1e-9)
+    assert np.allclose(truth.velocity_m_s, 0.0, atol=1e-12) and np.array_equal(truth.attitude, [1.0, 0.0, 0.0, 0.0])
+
+
+def test_truth_frame_draws_no_random_numbers_and_changes_nothing():
+    """A seeded noisy run is the same whether or not truth frames are taken at every tick."""
+    plain, watched = _flying(seed=11), _flying(seed=11)
+    cmd = np.full(4, plain.airframe.weight_n / 4)
+    for k in range(100):
+        watched.truth_frame(k)
+        a, b = plain.sensor_frame(k), watched.sensor_frame(k)
+        for name in FIELDS:
+            assert np.array_equal(getattr(a, name), getattr(b, name)), (k, name)
+        watched.truth_frame(k)
+        plain.advance(cmd, CONTROL_PERIOD_S)
+        watched.advance(cmd, CONTROL_PERIOD_S)
+    assert np.array_equal(plain.state, watched.state)
