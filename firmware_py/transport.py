@@ -13,6 +13,7 @@ import json
 import os
 import queue
 import socket
+import threading
 from collections.abc import Callable
 
 import zenoh
@@ -99,3 +100,58 @@ def publisher(session: zenoh.Session, key_expr: str) -> Callable[[bytes], None]:
     """A put function for a key, reliable and blocking under congestion (lockstep frames must not be dropped)."""
     pub = session.declare_publisher(key_expr, congestion_control=zenoh.CongestionControl.BLOCK)
     return pub.put
+
+
+class LatestPublisher:
+    """Publishes a key from a thread of its own, so `put` never waits for the network (for frames a receiver
+    may miss, such as truth). `put` hands the payload over and returns; the thread sends the newest payload
+    handed over; one that a newer payload replaces before it was sent is dropped (counted in `dropped`).
+
+    Declared with congestion control DROP, but the low-latency transport of open_session writes every put
+    straight to the peer's socket and ignores it: a peer that stops reading blocks a put once the socket
+    buffers fill. Here only this thread waits, never the caller.
+    """
+
+    def __init__(self, session: zenoh.Session, key_expr: str) -> None:
+        self._pub = session.declare_publisher(key_expr, congestion_control=zenoh.CongestionControl.DROP)
+        self._lock = threading.Lock()
+        self._wake = threading.Event()
+        self._slot: bytes | None = None  # the payload not sent yet
+        self._closed = False
+        self.dropped = 0  # payloads replaced before they were sent
+        self.failed = 0  # puts zenoh refused (e.g. the session was closed under the thread)
+        self._thread = threading.Thread(target=self._run, name=f"publish {key_expr}", daemon=True)
+        self._thread.start()
+
+    def put(self, payload: bytes) -> None:
+        """Hand a payload over for sending (returns at once)."""
+        with self._lock:
+            if self._slot is not None:
+                self.dropped += 1
+            self._slot = payload
+        self._wake.set()
+
+    def _run(self) -> None:
+        while True:
+            self._wake.wait()
+            with self._lock:
+                payload, self._slot = self._slot, None
+                self._wake.clear()
+                closed = self._closed
+            if payload is not None:
+                try:
+                    self._pub.put(payload)
+                except zenoh.ZError:
+                    self.failed += 1
+            if closed:
+                return
+
+    def close(self, timeout_s: float = 0.5) -> None:
+        """Send what is pending, stop the thread (waiting at most timeout_s, s: a put blocked on a peer that
+        stopped reading is left to its daemon thread) and undeclare the publisher."""
+        with self._lock:
+            self._closed = True
+        self._wake.set()
+        self._thread.join(timeout_s)
+        if not self._thread.is_alive():
+            self._pub.undeclare()

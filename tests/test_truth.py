@@ -1,5 +1,7 @@
-"""The truth key fcsim/<instance>/truth: TRUTH wire frames and Simulator.truth_frame (the state without sensor
-noise). Helpers come from test_sitl.
+"""The truth key fcsim/<instance>/truth: TRUTH wire frames, Simulator.truth_frame (the state without sensor noise)
+and the publisher that never waits for a receiver.
+
+Zenoh sessions use instances 40..44 only (ports 7847..7896); the helpers come from test_sitl.
 """
 
 from __future__ import annotations
@@ -7,10 +9,12 @@ from __future__ import annotations
 import math
 import re
 import struct
+import threading
+import time
 
 import numpy as np
 import pytest
-from test_sitl import HEADER, _bad_variants, _sensor_frame
+from test_sitl import HEADER, _bad_variants, _sensor_frame, instances  # noqa: F401 (a fixture)
 
 from fcsim.physics.environment import TYPICAL_NOISE
 from fcsim.physics.simulator import Simulator
@@ -18,6 +22,7 @@ from fcsim.runner import CONTROL_PERIOD_S
 from firmware_py import wire
 from firmware_py.airframe import load_airframe
 from firmware_py.frames import TruthFrame
+from firmware_py.transport import Inbox, LatestPublisher, key, open_session, publisher, zenoh_port
 
 FIELDS = ("position_m", "velocity_m_s", "attitude", "angular_rate_rad_s", "specific_force_m_s2", "rotor_speed_rad_s")
 
@@ -115,3 +120,49 @@ def test_truth_frame_draws_no_random_numbers_and_changes_nothing():
         plain.advance(cmd, CONTROL_PERIOD_S)
         watched.advance(cmd, CONTROL_PERIOD_S)
     assert np.array_equal(plain.state, watched.state)
+
+
+# --- the publisher that never waits --------------------------------------------------------------------------------
+def test_latest_publisher_never_waits_for_a_subscriber_that_stopped_reading(instances):  # noqa: F811 (the fixture)
+    """A plain put to a peer that stops reading blocks once the socket buffers fill (the low-latency transport
+    ignores congestion control DROP); LatestPublisher.put returns at once, and the other keys keep flowing."""
+    n = instances(43)
+    ports = [zenoh_port(n, "physics"), zenoh_port(n, "fc"), zenoh_port(n, "physics") + 2]
+    source = open_session([f"tcp/127.0.0.1:{ports[0]}"], [])
+    stalled = open_session([f"tcp/127.0.0.1:{ports[1]}"], [f"tcp/127.0.0.1:{ports[0]}"])
+    healthy = open_session([f"tcp/127.0.0.1:{ports[2]}"], [f"tcp/127.0.0.1:{ports[0]}"])
+    release = threading.Event()
+    got_truth: list[int] = []
+    truth: LatestPublisher | None = None
+
+    def stall(sample) -> None:  # zenoh's receive thread of that session stops here: nothing more is read
+        got_truth.append(len(sample.payload.to_bytes()))
+        release.wait(60.0)
+
+    try:
+        stalled.declare_subscriber(key(n, "truth"), stall)
+        sensors = Inbox(healthy, key(n, "sensors"))
+        truth = LatestPublisher(source, key(n, "truth"))
+        put_sensors = publisher(source, key(n, "sensors"))
+        time.sleep(1.0)  # the subscriptions reach the source
+        payload = wire.encode_truth(_truth_frame()) * 20  # 3.7 kB: fill the socket buffers in a few thousand puts
+        worst = 0.0
+        for i in range(20000):
+            started = time.perf_counter()
+            truth.put(payload)
+            worst = max(worst, time.perf_counter() - started)
+            if i % 100 == 0:
+                put_sensors(wire.encode_sensors(_sensor_frame(seq=i)))
+        time.sleep(0.2)
+        seqs = [wire.decode_sensors(p).seq for p in sensors.drain()]
+        print(f"\n20000 puts to a stalled subscriber: worst put {worst * 1e6:.0f} us, {truth.dropped} replaced")
+        assert worst < 0.05, f"a put waited {worst:.3f} s"
+        assert truth.dropped > 0  # the thread was stuck: newer payloads replaced the pending one
+        assert seqs == list(range(0, 20000, 100)), "the other key stopped flowing"
+        assert got_truth
+    finally:
+        release.set()
+        if truth is not None:
+            truth.close()
+        for s in (healthy, stalled, source):
+            s.close()
