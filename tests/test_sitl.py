@@ -149,10 +149,10 @@ def wait_exchanging(instance: int, timeout: float = STARTUP_S) -> None:
 
 
 @contextmanager
-def service(instance: int, errlog: Path, tmp: Path, speed: str = "1"):
-    """An Instance in service mode (no scenario: on the ground until stopped), lockstep, its stderr to errlog."""
+def service(instance: int, errlog: Path, tmp: Path, speed: str = "1", mode: str = "lockstep"):
+    """An Instance in service mode (no scenario: on the ground until stopped), its stderr to errlog."""
     with open(errlog, "wb") as err:
-        inst = Instance(InstanceConfig(instance, speed=speed, scenario=None), tmp, stderr=err)
+        inst = Instance(InstanceConfig(instance, mode=mode, speed=speed, scenario=None), tmp, stderr=err)
         try:
             inst.start()
             wait_for(lambda: children_up(errlog), STARTUP_S, what=f"both processes of instance {instance}")

@@ -8,6 +8,9 @@ again (the flight controller answers a repeated frame with the same actuator fra
 Without an answer for PEER_TIMEOUT_S the flight controller is reported dead and the process exits with status 3.
 Real time: after a first answered frame, free-run on the wall clock: publish sensors at the start of each
 period, integrate at its end with the newest command (held if none came).
+Both modes: every TRUTH_EVERY ticks (100 Hz of sim time) the true state of the tick (a TRUTH frame, no sensor
+noise) goes out on fcsim/<instance>/truth from a publisher thread, right after that tick's sensor frame. It never
+waits for a receiver (a slow one misses frames) and draws no random numbers: lockstep runs stay bit-identical.
 """
 
 from __future__ import annotations
@@ -28,13 +31,15 @@ from firmware_py import wire
 from firmware_py.airframe import AirframeError, load_airframe
 from firmware_py.frames import ActuatorFrame
 from firmware_py.service import FrameGate, serve
-from firmware_py.transport import Inbox, PortInUse, instance_session, key, publisher
+from firmware_py.transport import Inbox, LatestPublisher, PortInUse, instance_session, key, publisher
 
 RESEND_S = 0.02
 PEER_TIMEOUT_S = 1.0
 STARTUP_TIMEOUT_S = 30.0
 REALTIME_MARGIN_S = 0.0003  # integrate this long before the period ends
 EXIT_PEER_LOST = 3
+TRUTH_PERIOD_S = 0.01  # sim time between TRUTH frames, s
+TRUTH_EVERY = round(TRUTH_PERIOD_S / CONTROL_PERIOD_S)  # ticks between TRUTH frames (5 at the 2 ms period)
 
 
 def log(msg: str) -> None:
@@ -71,6 +76,7 @@ class PhysicsProcess:
         self.actuators = Inbox(self.session, key(args.instance, "actuators"))
         self.faults = Inbox(self.session, key(args.instance, "faults"))
         self.events = Inbox(self.session, key(args.instance, "events"))
+        self.truth = LatestPublisher(self.session, key(args.instance, "truth"))
         self.gate = FrameGate(log)
         self.resends = 0
         self.stop = False
@@ -85,6 +91,11 @@ class PhysicsProcess:
                 continue
             self.world.sim.set_effectiveness(cmd.rotor, cmd.effectiveness)
             self.world.log.add_event(t, f"fault: rotor {cmd.rotor} effectiveness {cmd.effectiveness:g}")
+
+    def _publish_truth(self, k: int) -> None:
+        """On every TRUTH_EVERY-th tick, hand the true state of tick k to the truth publisher (returns at once)."""
+        if k % TRUTH_EVERY == 0:
+            self.truth.put(wire.encode_truth(self.world.sim.truth_frame(k)))
 
     def _collect_events(self) -> None:
         for payload in self.events.drain():
@@ -125,6 +136,7 @@ class PhysicsProcess:
             sensors = wire.encode_sensors(self.world.sim.sensor_frame(k))
             sent = time.perf_counter()
             self.put_sensors(sensors)
+            self._publish_truth(k)
             act = self._await_actuators(k, sensors)
             self.round_trips.append(time.perf_counter() - sent)
             if k == 0:
@@ -149,6 +161,7 @@ class PhysicsProcess:
         self.world.before_tick(0.0)
         sensors = wire.encode_sensors(self.world.sim.sensor_frame(0))
         self.put_sensors(sensors)
+        self._publish_truth(0)
         first = self._await_actuators(0, sensors)
         if first is None:
             if self.stop:
@@ -169,6 +182,7 @@ class PhysicsProcess:
             self.world.before_tick(t)
             self._apply_external_faults(t)
             self.put_sensors(wire.encode_sensors(self.world.sim.sensor_frame(k)))
+            self._publish_truth(k)
             # Let the flight controller answer within this period, then integrate it with the newest command.
             delay = start + (k + 1) * period - REALTIME_MARGIN_S - time.monotonic()
             if delay > 0:
@@ -188,6 +202,7 @@ class PhysicsProcess:
 
     def finish(self) -> None:
         self.put_sensors(wire.encode_end(self.world.sim.steps))
+        self.truth.close()
         w = self.world
         loop_s = time.monotonic() - self._started if self._started else float("nan")
         rtt = np.array(self.round_trips[1:]) * 1e3 if len(self.round_trips) > 1 else np.full(1, np.nan)
@@ -207,6 +222,7 @@ class PhysicsProcess:
             outcome=w.outcome.name,
             rejected_frames=self.gate.rejected,
             resends=self.resends,
+            truth_dropped=self.truth.dropped,  # TRUTH frames replaced by a newer one before they went out
             touchdowns=[t.__dict__ for t in w.sim.touchdowns],
             mode=self.args.mode,
         )
