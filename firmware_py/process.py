@@ -12,7 +12,8 @@ overruns and loop-period jitter; the figures are printed as one JSON line ("fc s
 MAVLink (on unless --no-mavlink): the endpoint runs in a process of its own (firmware_py.mavlink.server), started
 here and connected by a socket pair (firmware_py.mavlink.relay); the loop executes its requests between two
 ticks and sends it the vehicle state. If the endpoint process dies, this process reports it and exits with
-status 4 (the launcher then stops the instance).
+status 4 (the launcher then stops the instance). With MAVLink on it also subscribes to the physics' ground truth
+(TRUTH frames), which goes into telemetry (HIL_STATE_QUATERNION) and never into the FlightController.
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ import numpy as np
 from firmware_py import wire
 from firmware_py.airframe import AirframeError, load_airframe
 from firmware_py.flight_controller import ControllerSettings, FlightController
-from firmware_py.frames import SensorFrame
+from firmware_py.frames import SensorFrame, TruthFrame
 from firmware_py.mavlink.autopilot import Autopilot
 from firmware_py.mavlink.endpoint import EndpointConfig
 from firmware_py.mavlink.geo import DEFAULT_HOME, Home
@@ -80,6 +81,9 @@ class FlightControllerProcess:
             self.put_actuators = publisher(self.session, key(args.instance, "actuators"))
             self.put_event = publisher(self.session, key(args.instance, "events"))
             self.put_fault = publisher(self.session, key(args.instance, "faults"))
+            # Ground truth for HIL_STATE_QUATERNION only: it goes into telemetry, never into the FlightController.
+            self.truth = Inbox(self.session, key(args.instance, "truth")) if args.mavlink else None
+            self.latest_truth: TruthFrame | None = None
             if args.mavlink:
                 self._connect_endpoint(args)
         except BaseException:
@@ -212,10 +216,16 @@ class FlightControllerProcess:
                 self._endpoint_lost()
         act = self.fc.step(frame)
         if self.autopilot is not None and self.bridge is not None:
-            self.autopilot.publish(frame, act)
+            self.autopilot.publish(frame, act, self._newest_truth())
             self.bridge.exchange(frame.time_s)
         self._publish_events()
         return wire.encode_actuators(act, frame.time_s)
+
+    def _newest_truth(self) -> TruthFrame | None:
+        payloads = self.truth.drain() if self.truth is not None else []
+        if payloads:  # only the newest is decoded
+            self.latest_truth = self.gate.decode(wire.decode_truth, payloads[-1], "truth") or self.latest_truth
+        return self.latest_truth
 
     def _check_physics(self, last_frame_wall: float, last_time_s: float) -> None:
         silent = time.monotonic() - last_frame_wall

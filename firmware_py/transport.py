@@ -120,8 +120,13 @@ class LatestPublisher:
         self._closed = False
         self.dropped = 0  # payloads replaced before they were sent
         self.failed = 0  # puts zenoh refused (e.g. the session was closed under the thread)
+        self.wanted = False  # a subscriber matches the key: callers may skip building payloads nobody reads
+        self._matching = self._pub.declare_matching_listener(self._on_matching)
         self._thread = threading.Thread(target=self._run, name=f"publish {key_expr}", daemon=True)
         self._thread.start()
+
+    def _on_matching(self, status: zenoh.MatchingStatus) -> None:
+        self.wanted = status.matching
 
     def put(self, payload: bytes) -> None:
         """Hand a payload over for sending (returns at once)."""

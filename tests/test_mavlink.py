@@ -103,6 +103,18 @@ def test_every_listed_command_is_acknowledged_in_time(vehicle):
     assert timed_ack(vehicle, M.MAV_CMD_INJECT_FAILURE, 3, 1, 1)[0] == M.MAV_RESULT_UNSUPPORTED
 
 
+def test_ground_truth_on_request(vehicle):
+    """HIL_STATE_QUATERNION is the physics' truth (no sensor noise): standing level on the ground at home."""
+    result, delay = timed_ack(vehicle, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION)
+    assert result == M.MAV_RESULT_ACCEPTED and delay <= ACK_LIMIT_S
+    truth = vehicle.latest["HIL_STATE_QUATERNION"]  # (sent before the ACK)
+    estimate = vehicle.wait_message("GLOBAL_POSITION_INT", 2.0)
+    assert abs(truth.lat - estimate.lat) < 100 and abs(truth.lon - estimate.lon) < 100  # 1e-7 deg: about 1 m
+    assert truth.attitude_quaternion[0] == pytest.approx(1.0, abs=1e-6)  # level, facing north: no noise
+    assert (truth.xacc, truth.yacc, truth.zacc) == (0, 0, -1000)  # mG, FRD: the specific force of standing
+    assert (truth.vx, truth.vy, truth.vz) == (0, 0, 0)
+
+
 def test_parameters_list_read_set_and_refusals(vehicle):
     got: dict[str, object] = {}
     vehicle.on_message = lambda m: got.__setitem__(m.param_id, m) if m.get_type() == "PARAM_VALUE" else None

@@ -50,7 +50,7 @@ class InstanceConfig:
             + f"; vehicle {self.vehicle}, controller {self.controller}, seed {self.seed}",
             f"  zenoh    physics tcp/127.0.0.1:{zenoh_port(i, 'physics')}   "
             f"flight controller tcp/127.0.0.1:{zenoh_port(i, 'fc')}",
-            "  keys     " + "  ".join(key(i, t) for t in ("sensors", "actuators", "faults", "events")),
+            "  keys     " + "  ".join(key(i, t) for t in ("sensors", "actuators", "faults", "events", "truth")),
             self._mavlink_line(),
         ])
 

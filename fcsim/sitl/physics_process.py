@@ -93,8 +93,9 @@ class PhysicsProcess:
             self.world.log.add_event(t, f"fault: rotor {cmd.rotor} effectiveness {cmd.effectiveness:g}")
 
     def _publish_truth(self, k: int) -> None:
-        """On every TRUTH_EVERY-th tick, hand the true state of tick k to the truth publisher (returns at once)."""
-        if k % TRUTH_EVERY == 0:
+        """On every TRUTH_EVERY-th tick, hand the true state of tick k to the truth publisher (returns at once),
+        while anyone subscribes to it (the flight controller does when it serves MAVLink)."""
+        if k % TRUTH_EVERY == 0 and self.truth.wanted:
             self.truth.put(wire.encode_truth(self.world.sim.truth_frame(k)))
 
     def _collect_events(self) -> None:

@@ -17,7 +17,7 @@ import numpy as np
 
 from firmware_py.commander import AttitudeTarget, CommandRefused, FlightMode
 from firmware_py.flight_controller import FlightController
-from firmware_py.frames import ActuatorFrame, SensorFrame
+from firmware_py.frames import ActuatorFrame, SensorFrame, TruthFrame
 from firmware_py.mavlink.bridge import Bridge, VehicleState
 from firmware_py.mavlink.link import mavlink
 from firmware_py.mavlink.params import ParamStore
@@ -64,7 +64,8 @@ class Autopilot:
                 req.reply(result, text)
         self._failsafes()
 
-    def publish(self, sensor: SensorFrame, act: ActuatorFrame) -> None:
+    def publish(self, sensor: SensorFrame, act: ActuatorFrame, truth: TruthFrame | None = None) -> None:
+        """The VehicleState after a tick (truth: the physics' newest ground truth, for HIL_STATE_QUATERNION)."""
         fc, c = self.fc, self.fc.commander
         reason = self.prearm_reason()
         self.bridge.state = VehicleState(
@@ -73,7 +74,7 @@ class Autopilot:
             home=c.home, ground_z_m=c.ground_z_m, target=c.target.copy(),
             mission_seq=self._mission_progress(),
             prearm_ok=not reason, prearm_reason=reason, thrust_max_n=fc.airframe.thrust_max_n,
-            px4_mode=reported_mode(c.mode, self.selected))
+            px4_mode=reported_mode(c.mode, self.selected), truth=truth)
         for seq in c.reached:
             self.bridge.reached.put(seq)
         c.reached.clear()

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from firmware_py.commander import FlightMode, LandedState
-from firmware_py.frames import ActuatorFrame, SensorFrame
+from firmware_py.frames import ActuatorFrame, SensorFrame, TruthFrame
 from firmware_py.mavlink.px4_modes import Px4Mode
 from firmware_py.supervisor import Configuration, Phase
 
@@ -41,6 +41,7 @@ class VehicleState:
     prearm_reason: str
     thrust_max_n: float
     px4_mode: Px4Mode  # the mode HEARTBEAT reports
+    truth: TruthFrame | None = None  # the physics' ground truth (newest TRUTH frame): telemetry only, never control
 
     @property
     def time_s(self) -> float:

@@ -49,7 +49,7 @@ CAPABILITIES = (S.MAV_PROTOCOL_CAPABILITY_MISSION_INT | S.MAV_PROTOCOL_CAPABILIT
                 | S.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT | S.MAV_PROTOCOL_CAPABILITY_MAVLINK2
                 | S.MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION)
 FLIGHT_SW_VERSION = (0 << 24) | (1 << 16) | (0 << 8) | 255  # 0.1.0, release
-ON_REQUEST = ("ACTUATOR_OUTPUT_STATUS", "HIGHRES_IMU")
+ON_REQUEST = ("ACTUATOR_OUTPUT_STATUS", "HIGHRES_IMU", "HIL_STATE_QUATERNION")
 
 
 @dataclass(frozen=True)
@@ -231,9 +231,11 @@ class MavlinkEndpoint:
                       S.MAV_CMD_GET_HOME_POSITION: S.MAVLINK_MSG_ID_HOME_POSITION}.get(c)
             if msg_id is None:
                 msg_id = int(p[0]) if np.isfinite(p[0]) else -1
+            known = msg_id in telemetry.NAMES_BY_ID or msg_id in (S.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+                                                                 S.MAVLINK_MSG_ID_HEARTBEAT)
             reply = self._requested(msg_id, state)
-            if reply is None:
-                return S.MAV_RESULT_UNSUPPORTED, ""
+            if reply is None:  # a message fcsim does not have, or not yet (no state, no ground truth)
+                return (S.MAV_RESULT_TEMPORARILY_REJECTED if known else S.MAV_RESULT_UNSUPPORTED), ""
             link.send(reply, addr)
             return S.MAV_RESULT_ACCEPTED, ""
         return None
@@ -274,7 +276,9 @@ class MavlinkEndpoint:
                 if due is not None and t < due:
                     continue
                 self._due[key] = t + interval if due is None or t - due > interval else due + interval
-                link.send(telemetry.BUILDERS[name](state, self.ctx))
+                msg = telemetry.BUILDERS[name](state, self.ctx)
+                if msg is not None:
+                    link.send(msg)
         for seq in self.bridge.take_reached():
             for link in self.links:
                 link.send(S.MAVLink_mission_item_reached_message(seq))

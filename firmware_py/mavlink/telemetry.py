@@ -54,6 +54,7 @@ DEFAULT_RATES_HZ: dict[str, float] = {
 }
 
 PWM_MIN, PWM_MAX = 1000, 2000
+STANDARD_GRAVITY = 9.80665  # m/s^2 per g (MAVLink's mG)
 BATTERY_VOLTAGE_V = 12.6  # SITL battery: full and constant
 
 
@@ -149,8 +150,11 @@ def local_position_ned(state: VehicleState, ctx: TelemetryContext) -> S.MAVLink_
     return S.MAVLink_local_position_ned_message(boot_ms(state), x, y, z, vx, vy, vz)
 
 
-def _global(state: VehicleState, ctx: TelemetryContext) -> tuple[int, int, int, int]:
-    rel = state.sensor.position_m - np.array([0.0, 0.0, state.ground_z_m])
+def _global(state: VehicleState, ctx: TelemetryContext, position_m: np.ndarray | None = None
+            ) -> tuple[int, int, int, int]:
+    """(lat 1e-7 deg, lon 1e-7 deg, alt mm AMSL, height mm above the ground) of position_m (world m; default the
+    estimate)."""
+    rel = (state.sensor.position_m if position_m is None else position_m) - np.array([0.0, 0.0, state.ground_z_m])
     lat, lon, alt = global_from_world(ctx.home, rel)
     return int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1e3)), int(round(rel[2] * 1e3))
 
@@ -260,7 +264,26 @@ def highres_imu(state: VehicleState, ctx: TelemetryContext) -> S.MAVLink_message
                                          1013.25, 0.0, 0.0, 25.0, 0x1FFF, 0)
 
 
-BUILDERS: dict[str, Callable[[VehicleState, TelemetryContext], S.MAVLink_message]] = {
+def hil_state_quaternion(state: VehicleState, ctx: TelemetryContext) -> S.MAVLink_message | None:
+    """Ground truth from the physics process (no sensor noise), as PX4 SITL streams it from its simulator; None
+    until a TRUTH frame has come. Accelerations in mG (specific force, FRD: about -1000 on z at rest)."""
+    truth = state.truth
+    if truth is None:
+        return None
+    p, q, r = frd(truth.angular_rate_rad_s)
+    lat, lon, alt, _ = _global(state, ctx, truth.position_m)
+    vx, vy, vz = (_int16(100 * v) for v in ned(truth.velocity_m_s))
+    ax, ay, az = (_int16(v * 1000 / STANDARD_GRAVITY) for v in frd(truth.specific_force_m_s2))
+    speed = min(int(round(100 * float(np.linalg.norm(truth.velocity_m_s)))), 65535)
+    return S.MAVLink_hil_state_quaternion_message(int(truth.time_s * 1e6), list(quat_ned_frd(truth.attitude)), p, q,
+                                                  r, lat, lon, alt, vx, vy, vz, speed, speed, ax, ay, az)
+
+
+def _int16(x: float) -> int:
+    return max(-32768, min(32767, int(round(x))))
+
+
+BUILDERS: dict[str, Callable[[VehicleState, TelemetryContext], S.MAVLink_message | None]] = {
     "SYS_STATUS": sys_status,
     "ATTITUDE": attitude,
     "ATTITUDE_QUATERNION": attitude_quaternion,
@@ -278,6 +301,7 @@ BUILDERS: dict[str, Callable[[VehicleState, TelemetryContext], S.MAVLink_message
     "MISSION_CURRENT": mission_current,
     "POSITION_TARGET_LOCAL_NED": position_target_local_ned,
     "HIGHRES_IMU": highres_imu,
+    "HIL_STATE_QUATERNION": hil_state_quaternion,
 }
 
 
