@@ -13,6 +13,10 @@ Measured at the default rates (physics 1 kHz, flight controller 500 Hz):
             RunResult.wall_time_s (the tick loop, including the reduced-attitude design at the failure), median
             of the repeats. One untimed warm-up run of each (scenario, controller) pair comes first, so numba
             compilation and cache loading are excluded.
+  flood     a real-time flight (fcsim sitl --realtime) on three rotors (rotor 4 injected off over MAVLink)
+            while gcs_scripts.flood sends FLOOD_RATE_PER_S datagrams/s (half valid MAVLink, half garbage) for 8 s
+            to the API port: the loop's deadline overruns and period jitter, and the worst distance from the
+            hold point in LOCAL_POSITION_NED.
   mpc       every ReducedAttitudeMPC.solve time from all OperatingPoint.mpc solvers (both families) of the
             flight controller's reduced-attitude controller, pooled over the timed MPC runs of each case;
             median, p99, max, number of solves and OSQP fallbacks (ReducedAttitudeMPC.failures).
@@ -56,7 +60,7 @@ REPO = Path(__file__).resolve().parent.parent
 VEHICLE = "mueller2014"
 CASES = ("paper-case1", "paper-case2")
 CONTROLLERS = ("lqi", "mpc")
-SECTIONS = ("physics", "scenario", "mpc", "sitl")
+SECTIONS = ("physics", "scenario", "mpc", "sitl", "flood")
 
 # Targets: (comparison, value).
 PHYSICS_RTF_MIN = 200.0  # the issue's target for the physics alone
@@ -67,6 +71,9 @@ SITL_LOCKSTEP_RTF_MIN = 10.0  # paper scenario through two processes, LQI, --spe
 REALTIME_OVERRUN_MAX_PCT = 0.1  # real-time 500 Hz loop over 60 s
 REALTIME_JITTER_P99_MAX_MS = 1.0
 ROUND_TRIP_INFO_MS = 1.0  # no target in the issue: reported; flagged above 1 ms
+FLOOD_OVERRUN_MAX_PCT = 1.0  # real-time flight on three rotors under >= 5,000 MAVLink datagrams/s
+FLOOD_HOLD_MAX_M = 0.5
+FLOOD_RATE_PER_S = 6000
 
 FULL_SIM_S = 25.0  # the paper scenario's length; also the physics benchmark's simulated time
 QUICK_PHYSICS_S = 5.0
@@ -84,7 +91,7 @@ class Line:
     section: str
     name: str
     value: float
-    unit: str  # "x real time" or "ms"
+    unit: str  # "x real time", "ms", "%" or "m"
     target: float
     at_least: bool  # True: value >= target passes; False: value <= target passes
     details: dict = field(default_factory=dict)
@@ -97,11 +104,11 @@ class Line:
     def measured_text(self) -> str:
         if self.unit == "x real time":
             return f"{self.value:,.1f}x" if self.value < 100 else f"{self.value:,.0f}x"
-        return f"{self.value:.3f} %" if self.unit == "%" else f"{self.value:.3f} ms"
+        return f"{self.value:.3f} {self.unit}"
 
     def target_text(self) -> str:
         sign = ">=" if self.at_least else "<="
-        suffix = {"x real time": "x", "%": " %"}.get(self.unit, " ms")
+        suffix = "x" if self.unit == "x real time" else f" {self.unit}"
         return f"{sign} {self.target:g}{suffix}"
 
 
@@ -431,6 +438,45 @@ def bench_sitl(repeat: int, quick: bool) -> list[Line]:
     return lines
 
 
+def bench_flood(quick: bool) -> list[Line]:
+    """A MAVLink flood during a real-time flight after a rotor failure (the MAVLink issue's acceptance 4)."""
+    import math
+
+    from fcsim.testing import start_sitl
+    from gcs_scripts.client import connect
+
+    seconds = 4 if quick else 8
+    log(f"  flood: {FLOOD_RATE_PER_S}/s for {seconds} s during a real-time flight on three rotors ...")
+    with start_sitl(extra=("--realtime",), instance=92) as sitl, connect(sitl.pymavlink_url, sysid=sitl.sysid) as v:
+        v.arm()
+        v.takeoff(2.0)
+        v.wait_height(2.0, 0.1, 30)
+        v.inject_failure(4)
+        v.wait_time(v.time_s + 5.0)  # the recovery transient is over
+        hold, started, worst = v.position_ned(), v.time_s, 0.0
+        flood = subprocess.Popen([sys.executable, "-m", "gcs_scripts.flood", "--target",
+                                  f"127.0.0.1:{14580 + sitl.instance}", "--sysid", str(sitl.sysid), "--rate",
+                                  str(FLOOD_RATE_PER_S), "--duration", str(seconds)], stdout=subprocess.PIPE,
+                                 text=True)
+        while flood.poll() is None:
+            v.pump(0.05)
+            if v.time_s > started:
+                worst = max(worst, math.dist(hold, v.position_ned()))
+        sent = json.loads(flood.stdout.read())
+        sitl.stop()
+        stats = json.loads(next(ln for ln in sitl.output().splitlines() if ln.startswith("fc stats:"))[9:])
+    bad = stats["mavlink"].get("api_bad", 0)
+    note = (f"{stats['overruns']} of {stats['ticks']} ticks; {sent['rate_per_s']:.0f} datagrams/s "
+            f"({sent['valid']} valid, {sent['garbage']} garbage); {bad} counted bad by the endpoint")
+    return [
+        Line("flood", "flood: real time 500 Hz on 3 rotors, deadline overruns", 100 * stats["overrun_fraction"], "%",
+             FLOOD_OVERRUN_MAX_PCT, False, {"sent": sent, "stats": stats}, note=note),
+        Line("flood", "flood: loop-period jitter p99", stats["period_jitter_p99_ms"], "ms",
+             REALTIME_JITTER_P99_MAX_MS, False, note=f"max {stats['period_jitter_max_ms']:.1f} ms"),
+        Line("flood", "flood: worst distance from the hold point", worst, "m", FLOOD_HOLD_MAX_M, False),
+    ]
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         description="fcsim speed benchmarks: physics real-time factor, paper scenario (LQI and MPC) real-time "
@@ -469,6 +515,9 @@ def main(argv: list[str] | None = None) -> int:
     if "sitl" in sections:
         log("sitl ...")
         lines += bench_sitl(1 if args.quick else repeat, args.quick)
+    if "flood" in sections:
+        log("flood ...")
+        lines += bench_flood(args.quick)
     meta["benchmark_wall_time_s"] = round(time.perf_counter() - started, 1)
     log(f"done in {meta['benchmark_wall_time_s']:.0f} s")
 

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import ctypes
 import faulthandler
 import os
+import resource
 import signal
 from collections.abc import Callable
 from typing import Protocol, TypeVar
@@ -52,6 +54,39 @@ def real_time_priority() -> str:
     return f"loop thread at real-time priority (SCHED_FIFO {REALTIME_PRIORITY})"
 
 
+MCL_CURRENT, MCL_FUTURE, MCL_ONFAULT = 1, 2, 4  # <sys/mman.h>
+CAP_IPC_LOCK = 14  # <linux/capability.h>: mlock without RLIMIT_MEMLOCK
+
+
+def _has_capability(bit: int) -> bool:
+    """Whether this process's effective capabilities (/proc/self/status CapEff) include `bit`."""
+    try:
+        with open("/proc/self/status") as f:
+            line = next(ln for ln in f if ln.startswith("CapEff:"))
+    except (OSError, StopIteration):
+        return False
+    return bool(int(line.split()[1], 16) >> bit & 1)
+
+
+def lock_memory() -> str:
+    """Keep the pages this process has touched, and will touch, in RAM (mlockall with MCL_ONFAULT). These machines
+    page out memory a process has not used for a while (DAMON reclaim, action pageout: code, libraries, page
+    cache), and the page faults that then read a slow shared disk stalled processes for seconds: a real-time loop
+    at its first rotor failure, an endpoint at its first parameter save. Done only with an unlimited
+    RLIMIT_MEMLOCK or CAP_IPC_LOCK (root; a container may grant either): under a limit, later allocations would
+    fail instead. Returns a sentence for the log."""
+    soft, _ = resource.getrlimit(resource.RLIMIT_MEMLOCK)
+    if soft != resource.RLIM_INFINITY and not _has_capability(CAP_IPC_LOCK):
+        return f"memory not locked (RLIMIT_MEMLOCK is {soft} bytes): pages not used for a while may be paged out"
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        if libc.mlockall(MCL_CURRENT | MCL_FUTURE | MCL_ONFAULT) != 0:
+            return f"memory not locked ({os.strerror(ctypes.get_errno())})"
+    except (OSError, AttributeError) as exc:
+        return f"memory not locked ({exc})"
+    return "memory locked (mlockall): its pages are never paged out"
+
+
 def serve(proc: ServiceProcess, mode: str, banner: str, log: Callable[[str], None]) -> int:
     """SIGTERM and SIGINT end the loop at the next tick; the process always finishes (logs, statistics)."""
 
@@ -62,6 +97,7 @@ def serve(proc: ServiceProcess, mode: str, banner: str, log: Callable[[str], Non
     signal.signal(signal.SIGINT, on_signal)
     faulthandler.register(signal.SIGUSR1)  # `kill -USR1 <pid>` prints every thread's stack (a hung process)
     log(banner)
+    log(lock_memory())
     if mode == "realtime":
         log(real_time_priority())
     code = proc.run_lockstep() if mode == "lockstep" else proc.run_realtime()

@@ -574,3 +574,21 @@ def test_wire_rejects_bad_fault_and_event_frames():
     too_long = event[:HEADER] + struct.pack("<dH", 0.0, n) + b"y" * n
     with pytest.raises(wire.WireError, match="text length"):
         wire.decode_event(too_long)
+
+
+def test_service_processes_lock_their_memory_when_allowed():
+    """mlockall (MCL_ONFAULT) where CAP_IPC_LOCK or an unlimited RLIMIT_MEMLOCK allows it, so a page-out of idle
+    memory never stalls a loop on a disk read; otherwise a clear sentence and nothing locked."""
+    code = ("from firmware_py.service import lock_memory, _has_capability, CAP_IPC_LOCK\n"
+            "import resource\n"
+            "allowed = _has_capability(CAP_IPC_LOCK) or "
+            "resource.getrlimit(resource.RLIMIT_MEMLOCK)[0] == resource.RLIM_INFINITY\n"
+            "print(allowed, lock_memory(), sep='|')\n"
+            "print(next(ln for ln in open('/proc/self/status') if ln.startswith('VmLck')))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO, check=True).stdout
+    allowed, sentence = out.splitlines()[0].split("|")
+    locked_kb = int(out.splitlines()[1].split()[1])
+    if allowed == "True":
+        assert sentence.startswith("memory locked") and locked_kb > 10_000, out
+    else:
+        assert sentence.startswith("memory not locked") and locked_kb == 0, out

@@ -28,6 +28,7 @@ from firmware_py.mavlink.endpoint import EndpointConfig, MavlinkEndpoint
 from firmware_py.mavlink.link import LinkError
 from firmware_py.mavlink.params import ParamStore
 from firmware_py.mavlink.relay import Channel, EndpointBridge, RelayClosed
+from firmware_py.service import lock_memory
 
 CONFIG_TIMEOUT_S = 30.0
 PARAMS_CLOSE_S = 5.0  # wall s to finish a parameter save at exit (a slow disk)
@@ -105,6 +106,7 @@ def main(argv: list[str] | None = None) -> int:
     faulthandler.register(signal.SIGUSR1)  # `kill -USR1 <pid>` prints the stack of a hung endpoint
     parent = os.getppid()
     _detach_from_parent_limits(args.nice)
+    log(lock_memory())
     try:
         sock = socket.socket(fileno=args.relay_fd)
     except OSError as exc:
