@@ -213,6 +213,21 @@ def test_parameters_survive_a_restart_and_a_corrupted_file_is_replaced(tmp_path)
     assert list(tmp_path.glob("params.json.corrupt-*"))
 
 
+def send_position_setpoint(v, target: tuple[float, float, float]) -> None:
+    """One SET_POSITION_TARGET_LOCAL_NED, position only (north, east, down, m)."""
+    v.conn.mav.set_position_target_local_ned_send(0, v.sysid, 1, M.MAV_FRAME_LOCAL_NED, 0x0DF8, *target,
+                                                  0, 0, 0, 0, 0, 0, 0, 0)
+
+
+def fly_offboard_to(v, target: tuple[float, float, float], tolerance_m: float, timeout_s: float = 20.0) -> None:
+    """Stream position setpoints (20 Hz) until the vehicle is within tolerance_m of target (local NED, m)."""
+    deadline = time.monotonic() + timeout_s
+    while math.dist(v.position_ned(), target) > tolerance_m:
+        assert time.monotonic() < deadline, v.position_ned()
+        send_position_setpoint(v, target)
+        v.pump(0.05)
+
+
 def test_offboard_and_its_loss_then_data_link_loss_failsafes():
     """Offboard entry needs a setpoint; losing the setpoints (COM_OF_LOSS_T, wall clock) holds position; losing
     the GCS heartbeat (COM_DL_LOSS_T, wall clock) runs NAV_DLL_ACT, here land."""
@@ -226,18 +241,10 @@ def test_offboard_and_its_loss_then_data_link_loss_failsafes():
             v.set_mode(Px4Mode.OFFBOARD)  # no setpoint yet
         target = (1.0, -0.5, -1.8)  # north, east, down (m)
 
-        def setpoint() -> None:
-            v.conn.mav.set_position_target_local_ned_send(0, v.sysid, 1, M.MAV_FRAME_LOCAL_NED, 0x0DF8, *target,
-                                                          0, 0, 0, 0, 0, 0, 0, 0)
-
-        setpoint()
+        send_position_setpoint(v, target)
         v.set_mode(Px4Mode.OFFBOARD)
-        deadline = time.monotonic() + 20
-        while math.dist(v.position_ned(), target) > 0.1:
-            assert time.monotonic() < deadline, v.position_ned()
-            setpoint()
-            v.pump(0.05)
-        assert v.mode == "OFFBOARD"
+        fly_offboard_to(v, target, 0.1)
+        v.wait(lambda: v.mode == "OFFBOARD", 1.5, "HEARTBEAT (1 Hz) to show OFFBOARD")
         v.wait(lambda: v.mode == "LOITER", 3.0, "the offboard-loss failsafe to hold")  # setpoints stopped
         assert any("offboard setpoints lost" in t for _, _, t in v.statustexts)
         v._beat = lambda: None  # the ground station goes silent
@@ -287,17 +294,7 @@ def test_offboard_attitude_target_then_position_setpoints_then_its_loss():
         assert v.mode == "OFFBOARD"
         assert v.latest["LOCAL_POSITION_NED"].vx > 0.8, v.latest["LOCAL_POSITION_NED"]  # g tan 5 deg for 2 s: 1.7
         north, east, down = v.position_ned()
-        target = (north + 1.0, east, down)
-
-        def position() -> None:
-            v.conn.mav.set_position_target_local_ned_send(0, v.sysid, 1, M.MAV_FRAME_LOCAL_NED, 0x0DF8, *target,
-                                                          0, 0, 0, 0, 0, 0, 0, 0)
-
-        deadline = time.monotonic() + 20
-        while math.dist(v.position_ned(), target) > 0.15:
-            assert time.monotonic() < deadline, v.position_ned()
-            position()
-            v.pump(0.05)
+        fly_offboard_to(v, (north + 1.0, east, down), 0.15)
         assert v.mode == "OFFBOARD"
         stream(lambda: attitude([1.0, 0.0, 0.0, 0.0]), 0.5)  # level at hover thrust, then silence
         v.wait(lambda: v.mode == "LOITER", 3.0, "the offboard-loss failsafe to hold")

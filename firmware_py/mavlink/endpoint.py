@@ -13,6 +13,7 @@ bad_setpoint, and per link sent / send_errors.
 
 from __future__ import annotations
 
+import select
 import struct
 import sys
 import time
@@ -36,7 +37,8 @@ from firmware_py.mavlink.params import ParamStore
 from firmware_py.mavlink.relay import EndpointBridge
 
 S = mavlink
-POLL_S = 0.002  # wall s between two rounds: a flood is handled in batches
+POLL_S = 0.002  # wall s: the longest wait between two rounds (heartbeat, streams, command deadlines)
+MIN_ROUND_S = 0.0005  # wall s: the shortest time between two rounds (a flood is handled in batches)
 MIN_INTERVAL_S = 0.002  # the fastest stream SET_MESSAGE_INTERVAL can ask for (the 500 Hz control loop)
 STATE_PERIOD_MAX_S = 0.01  # sim s: a state at least this often keeps the slower streams' sample times regular
 HEARTBEAT_PERIOD_S = 1.0
@@ -98,9 +100,16 @@ class MavlinkEndpoint:
 
     def run(self, stopped: Callable[[], bool]) -> None:
         """Serve until stopped() or the flight controller closes the relay (relay.RelayClosed propagates).
-        A fixed cadence, not a wake-up per datagram: a flood then costs batches."""
+        A round starts as soon as a datagram or a relay message is waiting (or after POLL_S), but at most every
+        MIN_ROUND_S: a lone command is answered at once, a flood costs batches."""
+        sources = [link.fileno() for link in self.links] + [self.bridge.channel.sock.fileno()]
+        last = 0.0
         while not stopped() and not self.bridge.stopping:
-            time.sleep(POLL_S)
+            select.select(sources, [], [], POLL_S)
+            wait = last + MIN_ROUND_S - time.monotonic()
+            if wait > 0:
+                time.sleep(wait)
+            last = time.monotonic()
             try:
                 self.poll()
             except (KeyboardInterrupt, ConnectionError):
