@@ -271,7 +271,7 @@ def test_offboard_attitude_target_then_position_setpoints_then_its_loss():
     airframe = load_airframe("mueller2014")
     hover = airframe.weight_n / (ROTOR_COUNT * airframe.thrust_max_n)  # normalised thrust
     nose_down = [math.cos(math.radians(-2.5)), 0.0, math.sin(math.radians(-2.5)), 0.0]  # pitch -5 deg, FRD/NED
-    with start_sitl() as sitl, connect(sitl.pymavlink_url, sysid=sitl.sysid) as v:
+    with start_sitl(speed="2") as sitl, connect(sitl.pymavlink_url, sysid=sitl.sysid) as v:
         v.arm()
         v.takeoff(1.5)
         v.wait_height(1.5, 0.1, 30)
