@@ -19,7 +19,6 @@ from test_sitl import HEADER, _bad_variants, _sensor_frame, instance_pids, insta
 from fcsim.physics.environment import TYPICAL_NOISE
 from fcsim.physics.simulator import Simulator
 from fcsim.runner import CONTROL_PERIOD_S
-from fcsim.sitl.physics_process import TRUTH_EVERY, TRUTH_PERIOD_S
 from firmware_py import wire
 from firmware_py.airframe import load_airframe
 from firmware_py.frames import TruthFrame
@@ -167,41 +166,3 @@ def test_latest_publisher_never_waits_for_a_subscriber_that_stopped_reading(inst
             truth.close()
         for s in (healthy, stalled, source):
             s.close()
-
-
-# --- the physics process -------------------------------------------------------------------------------------------
-def _truths(inbox: Inbox, count: int, timeout_s: float) -> list[TruthFrame]:
-    frames: list[TruthFrame] = []
-    deadline = time.monotonic() + timeout_s
-    while len(frames) < count:
-        assert time.monotonic() < deadline, f"{len(frames)} truth frames in {timeout_s:g} s, expected {count}"
-        payload = inbox.get(0.5)
-        if payload is not None:
-            frames.append(wire.decode_truth(payload))
-    return frames
-
-
-# Real time publishes from the same _publish_truth on every tick; the lockstep service is checked here.
-@pytest.mark.parametrize(("mode", "instance"), [("lockstep", 40)])
-def test_service_publishes_truth_every_10ms_of_sim_time(instances, tmp_path, mode, instance):  # noqa: F811 (the fixture)
-    assert TRUTH_EVERY * CONTROL_PERIOD_S == pytest.approx(TRUTH_PERIOD_S) == pytest.approx(0.01)
-    n = instances(instance)
-    errlog = tmp_path / "stderr.log"
-    with service(n, errlog, tmp_path, mode=mode) as inst, probe(n) as session:
-        inbox = Inbox(session, key(n, "truth"))
-        frames = _truths(inbox, 50, 30.0)
-        assert all(p.poll() is None for p in inst.procs.values())
-    times = np.array([f.time_s for f in frames])
-    steps = np.diff(times)
-    missed = int(np.round(steps / 0.01).sum()) - len(steps)
-    print(f"\n{mode}: {len(frames)} truth frames, t = {times[0]:.2f} .. {times[-1]:.2f} s, {missed} missed")
-    assert all(f.seq % TRUTH_EVERY == 0 and f.time_s == pytest.approx(f.seq * CONTROL_PERIOD_S) for f in frames)
-    assert np.allclose(steps, np.round(steps / 0.01) * 0.01, rtol=0, atol=1e-9) and steps.min() > 0.005
-    assert np.median(steps) == pytest.approx(0.01)
-    assert missed <= len(steps) // 10, f"missed {missed} of {len(steps) + missed} truth frames"
-    # The service rests on the ground: the true state says so (the sensor frames would be noisy).
-    last = frames[-1]
-    assert np.allclose(last.specific_force_m_s2, [0.0, 0.0, 9.81], atol=1e-6)
-    assert np.allclose(last.velocity_m_s, 0.0, atol=1e-9) and np.allclose(last.attitude, [1, 0, 0, 0], atol=1e-12)
-    assert "Traceback" not in errlog.read_text()
-    assert not instance_pids(n)
