@@ -216,7 +216,8 @@ class FlightControllerProcess:
                 self._endpoint_lost()
         act = self.fc.step(frame)
         if self.autopilot is not None and self.bridge is not None:
-            self.autopilot.publish(frame, act, self._newest_truth())
+            truth = self._newest_truth() if self.bridge.wants_state(frame.time_s) else None
+            self.autopilot.publish(frame, act, truth)
             self.bridge.exchange(frame.time_s)
         self._publish_events()
         return wire.encode_actuators(act, frame.time_s)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import faulthandler
 import os
@@ -54,6 +55,20 @@ def real_time_priority() -> str:
     return f"loop thread at real-time priority (SCHED_FIFO {REALTIME_PRIORITY})"
 
 
+PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+try:  # resolved at import, not in a forked child: between fork and exec a child only makes the call
+    _LIBC: ctypes.CDLL | None = ctypes.CDLL(None, use_errno=True)
+except OSError:
+    _LIBC = None
+
+
+def die_with_parent(signum: int = signal.SIGTERM) -> None:
+    """Ask Linux to send this process `signum` when its parent dies (PR_SET_PDEATHSIG); nothing elsewhere."""
+    if _LIBC is not None:
+        with contextlib.suppress(AttributeError):
+            _LIBC.prctl(PR_SET_PDEATHSIG, signum)
+
+
 MCL_CURRENT, MCL_FUTURE, MCL_ONFAULT = 1, 2, 4  # <sys/mman.h>
 CAP_IPC_LOCK = 14  # <linux/capability.h>: mlock without RLIMIT_MEMLOCK
 
@@ -78,12 +93,10 @@ def lock_memory() -> str:
     soft, _ = resource.getrlimit(resource.RLIMIT_MEMLOCK)
     if soft != resource.RLIM_INFINITY and not _has_capability(CAP_IPC_LOCK):
         return f"memory not locked (RLIMIT_MEMLOCK is {soft} bytes): pages not used for a while may be paged out"
-    try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        if libc.mlockall(MCL_CURRENT | MCL_FUTURE | MCL_ONFAULT) != 0:
-            return f"memory not locked ({os.strerror(ctypes.get_errno())})"
-    except (OSError, AttributeError) as exc:
-        return f"memory not locked ({exc})"
+    if _LIBC is None or not hasattr(_LIBC, "mlockall"):
+        return "memory not locked (no mlockall here)"
+    if _LIBC.mlockall(MCL_CURRENT | MCL_FUTURE | MCL_ONFAULT) != 0:
+        return f"memory not locked ({os.strerror(ctypes.get_errno())})"
     return "memory locked (mlockall): its pages are never paged out"
 
 

@@ -7,7 +7,6 @@ If one child exits unexpectedly, the other is stopped and the launcher reports w
 from __future__ import annotations
 
 import contextlib
-import ctypes
 import os
 import signal
 import subprocess
@@ -21,6 +20,7 @@ from fcsim.flightlog import FlightLog
 from fcsim.physics.simulator import Touchdown
 from fcsim.sitl.signals import stops_held
 from firmware_py.script import CommandScript
+from firmware_py.service import die_with_parent
 from firmware_py.transport import PortInUse, check_port_free, key, zenoh_port
 
 STOP_GRACE_S = 3.0
@@ -67,19 +67,11 @@ class InstanceConfig:
                 f"           (QGroundControl listens on 14550; MAVSDK: udpin://0.0.0.0:{api.rsplit(':', 1)[-1]})")
 
 
-PR_SET_PDEATHSIG = 1
-try:  # resolved here, not in the child: between fork and exec the child only makes the call
-    _prctl = ctypes.CDLL("libc.so.6", use_errno=True).prctl
-except (OSError, AttributeError):
-    _prctl = None
-
-
 def _die_with_parent(parent_pid: int):
     """preexec_fn of a child: get SIGTERM when the launcher dies (and exit at once if it died already)."""
 
     def child() -> None:
-        if _prctl is not None:
-            _prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+        die_with_parent(signal.SIGTERM)
         if os.getppid() != parent_pid:  # the launcher died before the prctl took effect
             os._exit(1)
 

@@ -65,16 +65,18 @@ class Autopilot:
         self._failsafes()
 
     def publish(self, sensor: SensorFrame, act: ActuatorFrame, truth: TruthFrame | None = None) -> None:
-        """The VehicleState after a tick (truth: the physics' newest ground truth, for HIL_STATE_QUATERNION)."""
+        """After a tick: mission items reached and events for the endpoint, and the VehicleState when the bridge
+        wants one (truth: the physics' newest ground truth, for HIL_STATE_QUATERNION)."""
         fc, c = self.fc, self.fc.commander
-        reason = self.prearm_reason()
-        self.bridge.state = VehicleState(
-            sensor=sensor, actuators=act, mode=c.mode, landed_state=c.landed_state,
-            configuration=fc.configuration, phase=fc.supervisor.phase, failed_rotors=fc.supervisor.failed,
-            home=c.home, ground_z_m=c.ground_z_m, target=c.target.copy(),
-            mission_seq=self._mission_progress(),
-            prearm_ok=not reason, prearm_reason=reason, thrust_max_n=fc.airframe.thrust_max_n,
-            px4_mode=reported_mode(c.mode, self.selected), truth=truth)
+        mission_seq = self._mission_progress()  # every tick: it watches this tick's events
+        if self.bridge.wants_state(sensor.time_s):
+            reason = self.prearm_reason()
+            self.bridge.state = VehicleState(
+                sensor=sensor, actuators=act, mode=c.mode, landed_state=c.landed_state,
+                configuration=fc.configuration, phase=fc.supervisor.phase, failed_rotors=fc.supervisor.failed,
+                home=c.home, ground_z_m=c.ground_z_m, target=c.target.copy(), mission_seq=mission_seq,
+                prearm_ok=not reason, prearm_reason=reason, thrust_max_n=fc.airframe.thrust_max_n,
+                px4_mode=reported_mode(c.mode, self.selected), truth=truth)
         for seq in c.reached:
             self.bridge.reached.put(seq)
         c.reached.clear()

@@ -78,6 +78,11 @@ class Bridge:
     state: VehicleState | None = None
     watch: LinkWatch = field(default_factory=LinkWatch)
 
+    def wants_state(self, time_s: float) -> bool:
+        """Whether a VehicleState of sim time time_s (s) is wanted; relay.ControlBridge wants one per state
+        period only, so the loop builds no others."""
+        return True
+
     def post(self, request: Request) -> None:
         self.requests.put(request)
 

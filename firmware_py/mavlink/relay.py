@@ -199,11 +199,16 @@ class ControlBridge(Bridge):
             self.channel.send(("event", severity, text))
         for seq in self.take_reached():
             self.channel.send(("reached", seq))
-        due, period = self._state_due_s, self.state_period_s
-        if self.state is not None and (time_s >= due - 1e-9 or time_s < due - 1.0):  # (a restarted physics)
+        if self.state is not None and self.wants_state(time_s):
+            due, period = self._state_due_s, self.state_period_s
             self._state_due_s = due + period if 0.0 <= time_s - due < period else time_s + period
             self.channel.send_state(self.state)
         self.channel.flush()
+
+    def wants_state(self, time_s: float) -> bool:
+        """A state is due every state period of sim time (and at once after the physics restarted)."""
+        due = self._state_due_s
+        return time_s >= due - 1e-9 or time_s < due - 1.0
 
     def close(self, timeout_s: float = 2.0) -> dict[str, int]:
         """Ask the endpoint to stop; returns its counters (empty if it did not answer within timeout_s)."""

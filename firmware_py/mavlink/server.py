@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import ctypes
 import faulthandler
 import os
 import signal
@@ -28,11 +27,10 @@ from firmware_py.mavlink.endpoint import EndpointConfig, MavlinkEndpoint
 from firmware_py.mavlink.link import LinkError
 from firmware_py.mavlink.params import ParamStore
 from firmware_py.mavlink.relay import Channel, EndpointBridge, RelayClosed
-from firmware_py.service import lock_memory
+from firmware_py.service import die_with_parent, lock_memory
 
 CONFIG_TIMEOUT_S = 30.0
 PARAMS_CLOSE_S = 5.0  # wall s to finish a parameter save at exit (a slow disk)
-PR_SET_PDEATHSIG = 1
 
 
 def log(msg: str) -> None:
@@ -42,8 +40,7 @@ def log(msg: str) -> None:
 
 def _detach_from_parent_limits(nice: int) -> None:
     """Die with the parent; run on any core; lower the priority by `nice`."""
-    with contextlib.suppress(OSError, AttributeError):
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+    die_with_parent(signal.SIGTERM)
     with contextlib.suppress(OSError, AttributeError):
         os.sched_setaffinity(0, range(os.cpu_count() or 1))
     if nice:
