@@ -83,7 +83,7 @@ class AttitudeTarget:
             raise ValueError(f"thrust_n must be a finite number >= 0 N, got {self.thrust_n!r}")
 
 
-_FLYING = frozenset(("TAKEOFF", "HOLD", "GOTO", "LAND", "OFFBOARD", "MISSION", "RETURN"))
+_FLYING = frozenset(FlightMode[name] for name in ("TAKEOFF", "HOLD", "GOTO", "LAND", "OFFBOARD", "MISSION", "RETURN"))
 
 
 @dataclass(frozen=True)
@@ -134,7 +134,7 @@ class Commander:
 
     @property
     def flying(self) -> bool:
-        return self.mode.name in _FLYING
+        return self.mode in _FLYING
 
     @property
     def attitude_target(self) -> AttitudeTarget | None:

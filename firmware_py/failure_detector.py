@@ -26,8 +26,10 @@ CONFIRM_S = 0.02  # how long the evidence must hold
 
 
 @njit(cache=True)
-def _missing_thrust(rate, prev_rate, specific_force, f_pred, alive, dt, J, D, D_inv, ipzz, kt, gamma, mass, out):
-    """dF (N per rotor) into `out`: D^-1 (predicted wrench - measured wrench)."""
+def _missing_thrust(rate, prev_rate, specific_force, f_pred, alive, J, D, D_inv, k, out):
+    """dF (N per rotor) into `out`: D^-1 (predicted wrench - measured wrench). k: the airframe constants
+    (tick s, propeller inertia kg m^2, thrust coefficient N s^2, yaw drag N m s, mass kg)."""
+    dt, ipzz, kt, gamma, mass = k[0], k[1], k[2], k[3], k[4]
     alpha = (rate - prev_rate) / dt
     w = 0.5 * (rate + prev_rate)
     omega_sum = 0.0
@@ -50,6 +52,44 @@ def _missing_thrust(rate, prev_rate, specific_force, f_pred, alive, dt, J, D, D_
     out[:] = D_inv @ (predicted_wrench - measured)
 
 
+@njit(cache=True)
+def _judge(missing, evidence_s, raw, f_pred, alive, blend, floor, dt):
+    """Low-pass the missing thrust `raw` into `missing` and count how long each rotor has looked lost
+    (`evidence_s`, s), both in place. Returns a bit mask of the rotors confirmed lost (bit i: rotor i + 1)."""
+    found = 0
+    for i in range(4):
+        missing[i] += blend * (raw[i] - missing[i])
+        failing = alive[i] and f_pred[i] > floor and missing[i] > LOST_FRACTION * f_pred[i]
+        evidence_s[i] = evidence_s[i] + dt if failing else 0.0
+        if evidence_s[i] >= CONFIRM_S - 1e-9:
+            found |= 1 << i
+    return found
+
+
+@njit(cache=True)
+def _follow_command(f_pred, thrust_cmd_n, lo, hi, lag):
+    """Predicted thrusts (N, in place) after one tick of motor lag toward the command, as ESCs apply it:
+    within [lo, hi], and 0 for a rotor commanded to stop."""
+    for i in range(4):
+        c = thrust_cmd_n[i]
+        cmd = min(max(c, lo), hi) if c > 0.0 else 0.0
+        f_pred[i] = lag * f_pred[i] + (1.0 - lag) * cmd
+
+
+@njit(cache=True)
+def _residual_step(rate, prev_rate, specific_force, f_pred, alive, J, D, D_inv, k, raw, missing, evidence_s, blend,
+                   floor):
+    """One judged tick: the missing thrust (_missing_thrust), its evidence (_judge), then `prev_rate` takes this
+    tick's gyro. Returns _judge's bit mask."""
+    _missing_thrust(rate, prev_rate, specific_force, f_pred, alive, J, D, D_inv, k, raw)
+    found = _judge(missing, evidence_s, raw, f_pred, alive, blend, floor, k[0])
+    prev_rate[:] = rate
+    return found
+
+
+_NONE_FOUND: frozenset[int] = frozenset()
+
+
 class FailureDetector:
     def __init__(self, airframe: Airframe, dt: float) -> None:
         a = airframe
@@ -64,9 +104,13 @@ class FailureDetector:
         self.f_pred = np.zeros(4)
         self.missing = np.zeros(4)  # low-passed dF, N
         self._raw = np.zeros(4)
-        self._prev_rate: np.ndarray | None = None
+        self._prev_rate = np.zeros(3)  # the previous tick's gyro, rad/s (valid when _have_prev)
+        self._have_prev = False
         self._evidence_s = np.zeros(4)
         self._blend = dt / (FILTER_TIME_S + dt)
+        self._constants = np.array([dt, a.propeller_inertia_zz_kg_m2, a.thrust_coefficient_n_s2, a.yaw_drag_n_m_s,
+                                    a.mass_kg])
+        self._floor_n = MIN_THRUST_N_FRACTION * a.thrust_max_n
         self._known_lost: frozenset[int] = frozenset()
         self._alive = np.ones(4, dtype=bool)
 
@@ -78,36 +122,27 @@ class FailureDetector:
         return self._alive
 
     def reset(self) -> None:
-        self._prev_rate = None
+        self._have_prev = False
         self.missing[:] = 0.0
         self._evidence_s[:] = 0.0
 
     def update(self, rate: np.ndarray, specific_force: np.ndarray, known_lost: frozenset[int],
                judging: bool) -> frozenset[int]:
         """After a tick's sensor frame, before its command: rotors (1-based) newly found lost."""
-        found: set[int] = set()
-        if judging and self._prev_rate is not None:
-            alive = self._alive_mask(known_lost)
-            _missing_thrust(rate, self._prev_rate, specific_force, self.f_pred, alive, self.dt, self.J, self.D,
-                            self.D_inv,
-                            self.a.propeller_inertia_zz_kg_m2, self.a.thrust_coefficient_n_s2, self.a.yaw_drag_n_m_s,
-                            self.a.mass_kg, self._raw)
-            self.missing += self._blend * (self._raw - self.missing)
-            floor = MIN_THRUST_N_FRACTION * self.a.thrust_max_n
-            for i in range(4):
-                failing = (alive[i] and self.f_pred[i] > floor
-                           and self.missing[i] > LOST_FRACTION * self.f_pred[i])
-                self._evidence_s[i] = self._evidence_s[i] + self.dt if failing else 0.0
-                if self._evidence_s[i] >= CONFIRM_S - 1e-9:
-                    found.add(i + 1)
-        elif not judging:
-            self.missing[:] = 0.0
-            self._evidence_s[:] = 0.0
-        self._prev_rate = rate.copy()
-        return frozenset(found)
+        found = 0
+        if judging and self._have_prev:
+            found = _residual_step(rate, self._prev_rate, specific_force, self.f_pred, self._alive_mask(known_lost),
+                                   self.J, self.D, self.D_inv, self._constants, self._raw, self.missing,
+                                   self._evidence_s, self._blend, self._floor_n)
+        else:
+            if not judging:
+                self.missing[:] = 0.0
+                self._evidence_s[:] = 0.0
+            self._prev_rate[:] = rate
+        self._have_prev = True
+        return frozenset(i + 1 for i in range(4) if found >> i & 1) if found else _NONE_FOUND
 
     def command(self, thrust_cmd_n: np.ndarray) -> None:
         """The command sent this tick: the predicted thrusts follow it through the motor lag over the next tick."""
         a = self.a
-        cmd = np.where(thrust_cmd_n > 0.0, np.clip(thrust_cmd_n, a.thrust_min_n, a.thrust_max_n), 0.0)  # as ESCs
-        self.f_pred = self.lag * self.f_pred + (1.0 - self.lag) * cmd
+        _follow_command(self.f_pred, thrust_cmd_n, a.thrust_min_n, a.thrust_max_n, self.lag)

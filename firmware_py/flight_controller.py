@@ -287,6 +287,8 @@ class FlightController:
         self._drain_messages()
 
     def _drain_messages(self) -> None:
+        if not (self.commander.messages or self.supervisor.events):
+            return
         for msg in self.commander.messages:
             self.events.append((self.time_s, msg))
         self.commander.messages.clear()

@@ -113,6 +113,7 @@ class PositionController:
                              self._packed)
 
 
+@njit(cache=True)
 def thrust_vector(accel_world: np.ndarray, mass_kg: float) -> np.ndarray:
     """Force the rotors must produce on average (N, world) for a desired acceleration: m (a + g e3)."""
     f = accel_world * mass_kg

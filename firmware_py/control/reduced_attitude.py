@@ -53,13 +53,13 @@ class ReducedAttitudeTuning:
 
 
 @njit(cache=True)
-def _desired_direction(force_world, previous, max_tilt_rad, max_step_rad):
+def _desired_direction(force_world, previous, has_previous, max_tilt_rad, max_step_rad):
     """Unit desired thrust direction (world) from the demanded force, tilt-limited and slewed from `previous`
-    by at most max_step_rad (a step in the position reference must not become a step in the attitude
-    reference); also |force| (N)."""
+    (if has_previous) by at most max_step_rad (a step in the position reference must not become a step in the
+    attitude reference); also |force| (N)."""
     fmag = math.sqrt(force_world[0] ** 2 + force_world[1] ** 2 + force_world[2] ** 2)
     target = limit_tilt(force_world, max_tilt_rad)
-    if previous is None:
+    if not has_previous:
         return target, fmag
     cos = min(1.0, previous[0] * target[0] + previous[1] * target[1] + previous[2] * target[2])
     angle = math.acos(cos)
@@ -99,6 +99,16 @@ def _reduced_state(R, rate, n_world, fmag, min_axis_z, s_bar, thrust_bar, f_est,
     return x, n_b, f_nom
 
 
+@njit(cache=True)
+def _observe(R, rate, force_world, previous, has_previous, max_tilt_rad, max_step_rad, min_axis_z, s_bar,
+             thrust_bar, f_est, running, z):
+    """One tick's view of the design model: the desired direction n (world, slewed), the state x, n in body
+    axes and the nominal thrusts f_nom (N); see _desired_direction and _reduced_state."""
+    n_world, fmag = _desired_direction(force_world, previous, has_previous, max_tilt_rad, max_step_rad)
+    x, n_b, f_nom = _reduced_state(R, rate, n_world, fmag, min_axis_z, s_bar, thrust_bar, f_est, running, z)
+    return n_world, x, n_b, f_nom
+
+
 @dataclass
 class OperatingPoint:
     """One grid point of the schedule: quasi-equilibrium and the gains designed about it."""
@@ -110,6 +120,9 @@ class OperatingPoint:
     K: np.ndarray  # LQI gain, u = -K x
     mpc: ReducedAttitudeMPC | None = None
     bandwidth_rad_s: float = 0.0  # slowest closed-loop attitude decay rate (integrator modes left out), 1/s
+
+    def __post_init__(self) -> None:
+        self.K_neg = -self.K  # u = K_neg x, without negating K every tick
 
     @property
     def thrust_total(self) -> float:
@@ -126,6 +139,7 @@ class Family:
     points: list[OperatingPoint]
 
     def __post_init__(self) -> None:
+        self.T = np.ascontiguousarray(self.T)  # the spin-up family's is a column of the full allocation
         self.grid = [pt.spin_rate_rad_s for pt in self.points]
         self.mpc_points = [pt for pt in self.points if pt.mpc is not None]
         self.integrated_array = np.array(self.integrated, dtype=np.int64)
@@ -187,6 +201,19 @@ def _allocate(f_nom, delta, pair_a, pair_b, opposite, lo, hi):
             saturated = True
         else:
             cmd[opposite] = c
+    return cmd, saturated
+
+
+@njit(cache=True)
+def _actuate(f_nom, u, T, pair_a, pair_b, opposite, lo, hi, x, z, integrated, dt, f_est, lag):
+    """Rotor commands (N) for the input u (dF = T u about f_nom, see _allocate); the integrators z advance
+    unless the commands saturated, and the motor-lag model f_est (N) follows the commands (both in place).
+    Returns (commands, saturated)."""
+    cmd, saturated = _allocate(f_nom, T @ u, pair_a, pair_b, opposite, lo, hi)
+    if not saturated:
+        _integrate(z, x, integrated, dt)
+    for i in range(4):
+        f_est[i] = lag * f_est[i] + (1 - lag) * cmd[i]
     return cmd, saturated
 
 
@@ -255,6 +282,9 @@ class ReducedAttitudeController:
         self._tick = 0
         self._family_now: Family | None = None
         self._n_cmd: np.ndarray | None = None
+        self._outer_point: OperatingPoint | None = None  # outer_loop_frequency's memo
+        self._outer_ceiling = math.nan
+        self._outer_frequency = 0.0
 
     def _integrators(self, model) -> list[int]:
         """Integrators on both axis errors with two inputs; with one input, on the one that keeps the
@@ -349,8 +379,11 @@ class ReducedAttitudeController:
     def outer_loop_frequency(self, spin_rate: float, ceiling: float) -> float:
         """Natural frequency (rad/s) the position loop may use at |r| = spin_rate: the inner loop's slowest
         attitude mode divided by the time-scale separation, at most `ceiling`."""
-        bandwidth = self.flight.nearest(spin_rate).bandwidth_rad_s
-        return min(max(bandwidth / self.tuning.time_scale_separation, 0.5), ceiling)
+        point = self.flight.nearest(spin_rate)
+        if point is not self._outer_point or ceiling != self._outer_ceiling:  # the point changes rarely
+            self._outer_point, self._outer_ceiling = point, ceiling
+            self._outer_frequency = min(max(point.bandwidth_rad_s / self.tuning.time_scale_separation, 0.5), ceiling)
+        return self._outer_frequency
 
     def step(self, R: np.ndarray, rate: np.ndarray, force_world: np.ndarray, phase: Phase) -> np.ndarray:
         family = self.spin_up if phase is Phase.SPIN_UP else self.flight
@@ -360,30 +393,28 @@ class ReducedAttitudeController:
             self.u = np.zeros(family.T.shape[1])
             self._tick = 0
         cmd = self._control(family, R, rate, force_world)
-        self.f_est = self.lag * self.f_est + (1 - self.lag) * cmd
         self._tick += 1
         return cmd
 
     def _control(self, family: Family, R: np.ndarray, rate: np.ndarray, force_world: np.ndarray) -> np.ndarray:
         t = self.tuning
         a = self.airframe
-        n_world, fmag = _desired_direction(force_world, self._n_cmd, t.max_tilt_rad, t.max_tilt_rate_rad_s * self.dt)
-        self._n_cmd = n_world
         spin = abs(float(rate[2]))
         point = family.nearest(spin)
-        x, n_b, f_nom = _reduced_state(R, rate, n_world, fmag, t.min_axis_z, point.s_bar, point.thrust_bar,
-                                       self.f_est, family.running, self.z)
-        self.n_body = n_b
+        has_previous = self._n_cmd is not None
+        self._n_cmd, x, self.n_body, f_nom = _observe(
+            R, rate, force_world, self._n_cmd if has_previous else force_world, has_previous, t.max_tilt_rad,
+            t.max_tilt_rate_rad_s * self.dt, t.min_axis_z, point.s_bar, point.thrust_bar, self.f_est,
+            family.running, self.z)
         opposite = self._opposite if len(family.running) == 3 else -1
         if self.kind == "lqi":
-            self.u = -point.K @ x
+            self.u = point.K_neg @ x
         elif self._tick % t.mpc_period_ticks == 0:
             lower, upper = self._input_bounds(f_nom, opposite, family.T.shape[1])
             self.u = family.nearest_mpc(spin).mpc.solve(x, lower, upper)
-        cmd, self.saturated = _allocate(f_nom, family.T @ self.u, self._pair[0], self._pair[1], opposite,
-                                        a.thrust_min_n, a.thrust_max_n)
-        if not self.saturated:
-            _integrate(self.z, x, family.integrated_array, self.dt)
+        cmd, self.saturated = _actuate(f_nom, self.u, family.T, self._pair[0], self._pair[1], opposite,
+                                       a.thrust_min_n, a.thrust_max_n, x, self.z, family.integrated_array,
+                                       self.dt, self.f_est, self.lag)
         return cmd
 
 
