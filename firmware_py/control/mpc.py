@@ -45,6 +45,10 @@ class ReducedAttitudeMPC:
         self._F = np.ascontiguousarray(Gamma.T @ Qbar @ Phi)  # q = F x0
         self._H = sp.triu(sp.csc_matrix(H), format="csc")
         self._fallback_K = None
+        self._lower = np.empty(horizon * m)  # bounds of all stages, (N m,), and a (N, m) view of them
+        self._upper = np.empty(horizon * m)
+        self._lower_stages = self._lower.reshape(horizon, m)
+        self._upper_stages = self._upper.reshape(horizon, m)
         self.reset()
 
     def reset(self) -> None:
@@ -76,7 +80,9 @@ class ReducedAttitudeMPC:
         """u_0 (N) for state x0; lower/upper: (n_u,) bounds on u (N), held over the horizon."""
         started = time.perf_counter()
         q = self._F @ x0
-        self.solver.update(q=q, l=np.tile(lower, self.N), u=np.tile(upper, self.N))
+        self._lower_stages[:] = lower  # the bounds held over the horizon (np.tile costs ~20 us)
+        self._upper_stages[:] = upper
+        self.solver.update(q=q, l=self._lower, u=self._upper)
         res = self.solver.solve(raise_error=False)
         self.solve_times_s.append(time.perf_counter() - started)
         x = res.x
