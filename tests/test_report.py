@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import io
 import json
 from dataclasses import dataclass
@@ -243,12 +244,21 @@ def test_scenario_command_table_and_errors(tmp_path: Path, capsys: pytest.Captur
     assert "paper-case2" in capsys.readouterr().out
 
 
-def test_paper_command_json(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
-    """The whole `fcsim paper`: 2 cases x 2 controllers x 2 vehicles flown for real."""
+@pytest.fixture(scope="module")
+def paper_json(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, Path]:
+    """The whole `fcsim paper --json`, 2 cases x 2 controllers x 2 vehicles flown for real, once for the module:
+    (the printed document, the output directory)."""
     from fcsim.cli import main
 
-    assert main(["paper", "--json", "--out", str(tmp_path)]) == 0
-    doc = json.loads(capsys.readouterr().out)
+    out = tmp_path_factory.mktemp("paper")
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        assert main(["paper", "--json", "--out", str(out)]) == 0
+    return json.loads(printed.getvalue()), out
+
+
+def test_paper_command_json(paper_json: tuple[dict, Path]) -> None:
+    doc, out = paper_json
     assert set(doc["scores"]) == {"mueller2014", "paper_table2"}
     for vehicle, cases in doc["scores"].items():
         assert set(cases) == {"paper-case1", "paper-case2"}
@@ -275,19 +285,20 @@ def test_paper_command_json(tmp_path: Path, capsys: pytest.CaptureFixture) -> No
     assert eq2["omega_rad_s"][2] == pytest.approx(30.1435, abs=1e-3)
     assert "error" not in doc["equilibria"]["paper_table2"]["paper-case1"]
 
-    saved = json.loads((tmp_path / "paper_table.json").read_text())
+    saved = json.loads((out / "paper_table.json").read_text())
     assert saved == {key: value for key, value in doc.items() if key != "outputs"}
     for path in map(Path, doc["outputs"]):
         assert path.exists(), path
-    assert_png(tmp_path / "paper-case2_paper_table2_position_error.png")
+    assert_png(out / "paper-case2_paper_table2_position_error.png")
 
 
-def test_paper_command_tables(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+def test_paper_command_tables(paper_json: tuple[dict, Path]) -> None:
+    """The tables `fcsim paper` prints without --json, from the same document, for one vehicle."""
     from fcsim.cli import main
+    from fcsim.commands.paper import tables_text
 
-    assert main(["paper", "--vehicles", "mueller2014", "--out", str(tmp_path)]) == 0
-    out = capsys.readouterr().out
-    assert "0.1385" in out and "0.5266" in out and "0.2978" in out and "0.3462" in out
-    assert "2.04" in out and "30.1435" in out and "2.0403" in out
-    assert out.count("COMPLETED") == 4 and "paper_table2" not in out
+    text = tables_text(paper_json[0], ["mueller2014"])
+    assert "0.1385" in text and "0.5266" in text and "0.2978" in text and "0.3462" in text
+    assert "2.04" in text and "30.1435" in text and "2.0403" in text
+    assert text.count("COMPLETED") == 4 and "paper_table2" not in text
     assert main(["paper", "--vehicles", "mueller2014,bogus"]) == 2

@@ -171,19 +171,30 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps({**doc, "outputs": [str(p) for p in outputs]}, indent=2))
         return 0
 
-    s0 = run_scores[0]
-    floor = metrics.prototype_step_cost(s0.natural_frequency_rad_s, s0.damping) * 6.25 / T_END_S
-    print("Relaxed-hover equilibria (Case I: rotor 4 lost, rho = 0.5; Case II: rotors 2 and 4 lost);")
-    print("body rates p, q, r and primary axis n in body axes. The paper's numbers are from mueller2014.")
-    print()
-    print(equilibria_table(equilibria, vehicles))
-    print()
-    print(f"MSE3 = mean |p_ref - p|^2 (m^2) against the raw step references, {s0.rate_hz:g} Hz over "
-          f"0..{T_END_S:g} s (the paper prints its \"MSE\" in m);")
-    print(f"a perfect second-order response (w_n = {s0.natural_frequency_rad_s:g} rad/s, zeta = "
-          f"{s0.damping:g}) to the two steps would score {floor:.3f} m^2.")
-    print()
-    print(scores_table(scores, vehicles))
+    print(tables_text(doc, vehicles))
     print()
     print(f"outputs in {args.out}/ ({len(outputs)} files, paper_table.json holds these tables)")
     return 0
+
+
+def tables_text(doc: dict, vehicles: list[str]) -> str:
+    """The human-readable form of a paper_table.json document (equilibria, then scores) for these vehicles."""
+    from fcsim import metrics
+
+    settings = doc["settings"]
+    w_n, zeta = settings["prototype_natural_frequency_rad_s"], settings["prototype_damping"]
+    t_end = settings["t_end_s"]
+    floor = metrics.prototype_step_cost(w_n, zeta) * 6.25 / t_end
+    return "\n".join([
+        "Relaxed-hover equilibria (Case I: rotor 4 lost, rho = 0.5; Case II: rotors 2 and 4 lost);",
+        "body rates p, q, r and primary axis n in body axes. The paper's numbers are from mueller2014.",
+        "",
+        equilibria_table(doc["equilibria"], vehicles),
+        "",
+        f"MSE3 = mean |p_ref - p|^2 (m^2) against the raw step references, {settings['rate_hz']:g} Hz over "
+        f"0..{t_end:g} s (the paper prints its \"MSE\" in m);",
+        f"a perfect second-order response (w_n = {w_n:g} rad/s, zeta = {zeta:g}) to the two steps would score "
+        f"{floor:.3f} m^2.",
+        "",
+        scores_table(doc["scores"], vehicles),
+    ])
