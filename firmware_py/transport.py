@@ -2,7 +2,8 @@
 
 Keys: fcsim/<instance>/{sensors, actuators, faults, events, truth}. Default configuration: peer mode,
 multicast and gossip scouting off, listening on loopback only (environment.md), and the low-latency unicast
-transport (no batching; QoS off), which every peer of an instance must use too. Instance N uses
+transport (no batching; QoS off), which every peer of an instance must use too. Zenoh's own threads: one worker
+for everything (RUNTIME, unless ZENOH_RUNTIME says otherwise). Instance N uses
 BASE_PORT + 10 N (physics) and BASE_PORT + 10 N + 1 (flight controller). Another host joins by passing its
 own endpoints (`connect`) or a zenohd router, e.g. FCSIM_ZENOH_CONNECT=tcp/10.0.0.5:7447.
 """
@@ -46,8 +47,26 @@ def check_port_free(port: int, host: str = "127.0.0.1") -> None:
                             "pick another --instance") from exc
 
 
+# zenoh-runtime's configuration (RON): receiving, sending, the network and accepting all run on the one worker of
+# the application runtime. A frame then reaches a subscriber's callback on the thread that read it from the
+# socket, with no hand-over between zenoh's threads (lockstep paper-case1 measured 4.1x -> 4.4x real time, round
+# trip median 0.41 -> 0.38 ms).
+# A put from inside a callback writes to the socket itself (low-latency transport), so a flight controller that
+# answers in its callback does not wait for the worker it occupies.
+RUNTIME = ("(rx: (handover: app), tx: (handover: app), net: (handover: app), acc: (handover: app), "
+           "app: (worker_threads: 1))")
+
+
+def _configure_runtime() -> None:
+    """Set ZENOH_RUNTIME to RUNTIME unless the user set it (an empty value, which makes zenoh panic, counts as
+    unset). Zenoh reads it once, when the first session starts its runtime."""
+    if not os.environ.get("ZENOH_RUNTIME"):
+        os.environ["ZENOH_RUNTIME"] = RUNTIME
+
+
 def open_session(listen: list[str], connect: list[str]) -> zenoh.Session:
     """A zenoh peer session. Extra connect endpoints come from FCSIM_ZENOH_CONNECT (comma-separated)."""
+    _configure_runtime()
     extra = [e for e in os.environ.get("FCSIM_ZENOH_CONNECT", "").split(",") if e]
     config = {
         "mode": "peer",
@@ -68,15 +87,18 @@ def instance_session(instance: int, role: str) -> zenoh.Session:
     return open_session([f"tcp/127.0.0.1:{own}"], [f"tcp/127.0.0.1:{peer}"])
 
 
+def subscribe(session: zenoh.Session, key_expr: str, on_payload: Callable[[bytes], None]) -> zenoh.Subscriber:
+    """Call on_payload(payload) for every sample of a key expression, on zenoh's thread (one sample at a time per
+    peer; the caller guards what it shares with its other threads). Undeclare the returned subscriber to stop."""
+    return session.declare_subscriber(key_expr, lambda sample: on_payload(sample.payload.to_bytes()))
+
+
 class Inbox:
     """Payloads of one key expression, queued by zenoh's callback thread; `get(timeout)` waits for one."""
 
     def __init__(self, session: zenoh.Session, key_expr: str) -> None:
         self._queue: queue.SimpleQueue[bytes] = queue.SimpleQueue()
-        self._sub = session.declare_subscriber(key_expr, self._on_sample)
-
-    def _on_sample(self, sample: zenoh.Sample) -> None:
-        self._queue.put(sample.payload.to_bytes())
+        self._sub = subscribe(session, key_expr, self._queue.put)
 
     def get(self, timeout: float | None) -> bytes | None:
         """The next payload, or None after timeout seconds."""
