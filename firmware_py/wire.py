@@ -20,6 +20,7 @@ doubles; a non-finite one rejects the frame.
 
 from __future__ import annotations
 
+import math
 import struct
 from dataclasses import dataclass
 from enum import IntEnum
@@ -53,6 +54,8 @@ _ACTUATORS = struct.Struct("<d4d3d3d??BB")  # t, thrust 4, n_body 3, n_bar 3, ar
 _ACTUATOR_DOUBLES = 11
 _FAULT = struct.Struct("<Bd?")  # rotor, effectiveness, annunciated
 _EVENT = struct.Struct("<dH")  # t, text length (then the text)
+_F8 = np.dtype("<f8")
+_KINDS = {int(k): k for k in Kind}
 
 
 @dataclass(frozen=True)
@@ -79,10 +82,9 @@ def _body(payload: bytes, kind: Kind, size: int | None) -> tuple[int, memoryview
         raise WireError(f"{kind.name}: wire version {version}, this build speaks version {VERSION}")
     if got != kind:
         raise WireError(f"expected a {kind.name} frame, got kind {got}")
-    body = memoryview(payload)[_HEADER.size :]
-    if size is not None and len(body) != size:
-        raise WireError(f"{kind.name}: body of {len(body)} bytes, expected {size}")
-    return seq, body
+    if size is not None and len(payload) - _HEADER.size != size:
+        raise WireError(f"{kind.name}: body of {len(payload) - _HEADER.size} bytes, expected {size}")
+    return seq, memoryview(payload)[_HEADER.size :]
 
 
 def kind_of(payload: bytes) -> Kind | None:
@@ -90,9 +92,7 @@ def kind_of(payload: bytes) -> Kind | None:
     if len(payload) < _HEADER.size:
         return None
     magic, version, kind, _ = _HEADER.unpack_from(payload)
-    if magic != MAGIC or version != VERSION or kind not in Kind._value2member_map_:
-        return None
-    return Kind(kind)
+    return _KINDS.get(kind) if magic == MAGIC and version == VERSION else None
 
 
 def encode_end(seq: int) -> bytes:
@@ -117,19 +117,25 @@ def encode_truth(frame: TruthFrame) -> bytes:
     return _encode_state(Kind.TRUTH, frame)
 
 
-def _doubles(body: memoryview, count: int = -1) -> np.ndarray:
-    """The body's doubles as an ordinary (writable) array: a read-only view of the payload would be another array
-    type to numba, compiled (and cached) a second time, and on a cold cache compiled in the middle of a flight."""
-    return np.frombuffer(body, dtype="<f8", count=count).copy()
+def _doubles(payload: bytes, count: int) -> np.ndarray:
+    """The body's first `count` doubles as an ordinary (writable) array: a read-only view of the payload would be
+    another array type to numba, compiled (and cached) a second time, and on a cold cache compiled in the middle of
+    a flight."""
+    return np.frombuffer(payload, dtype=_F8, count=count, offset=_HEADER.size).copy()
+
+
+def _finite(payload: bytes, layout: struct.Struct, first: int, count: int) -> bool:
+    """Whether doubles first .. first + count - 1 of the body are all finite (their sum is: a float sum is quicker
+    than numpy's for a few values)."""
+    return math.isfinite(sum(layout.unpack_from(payload, _HEADER.size)[first : first + count]))
 
 
 def _decode_state(payload: bytes, kind: Kind) -> tuple[int, np.ndarray]:
     """(seq, the body's 21 doubles) of a SENSORS or TRUTH payload; non-finite values are rejected."""
-    seq, body = _body(payload, kind, _STATE.size)
-    v = _doubles(body)
-    if not np.isfinite(v.sum()):
+    seq, _ = _body(payload, kind, _STATE.size)
+    if not _finite(payload, _STATE, 0, 21):
         raise WireError(f"{kind.name}: non-finite values")
-    return seq, v
+    return seq, _doubles(payload, 21)
 
 
 def decode_sensors(payload: bytes) -> SensorFrame:
@@ -151,9 +157,9 @@ def encode_actuators(frame: ActuatorFrame, time_s: float) -> bytes:
 def decode_actuators(payload: bytes) -> tuple[ActuatorFrame, float]:
     """(frame, sim time of the sensor frame it answers). Non-finite thrust commands are rejected."""
     seq, body = _body(payload, Kind.ACTUATORS, _ACTUATORS.size)
-    v = _doubles(body, _ACTUATOR_DOUBLES)
-    if not np.isfinite(v[1:5].sum()):
+    if not _finite(payload, _ACTUATORS, 1, 4):
         raise WireError("ACTUATORS: non-finite thrust command")
+    v = _doubles(payload, _ACTUATOR_DOUBLES)
     armed, flying, mode, configuration = body[8 * _ACTUATOR_DOUBLES :]
     frame = ActuatorFrame(seq, v[1:5], bool(armed), bool(flying), mode, configuration, v[5:8], v[8:11])
     return frame, float(v[0])
