@@ -48,10 +48,14 @@ class FlightLog:
     _rows: int = 0
 
     def append(self, row: np.ndarray) -> None:
+        self.next_row()[:] = row
+
+    def next_row(self) -> np.ndarray:
+        """Append a row and return it (a view, zeros until written): lets a caller fill the row in place."""
         if self._rows == self._data.shape[0]:
             self._data = np.vstack([self._data, np.zeros_like(self._data)])
-        self._data[self._rows] = row
         self._rows += 1
+        return self._data[self._rows - 1]
 
     def add_event(self, time_s: float, text: str) -> None:
         self.events.append(FlightEvent(time_s, text))

@@ -12,8 +12,9 @@ from dataclasses import dataclass, replace
 from enum import Enum
 
 import numpy as np
+from numba import njit
 
-from fcsim.flightlog import COLUMNS, FlightLog
+from fcsim.flightlog import FlightLog
 from fcsim.physics.simulator import Simulator, Touchdown
 from fcsim.scenarios import SCENARIOS, Failure, Goto, Scenario, Takeoff, controller_commands
 from firmware_py.airframe import Airframe, load_airframe
@@ -71,7 +72,6 @@ class ScenarioWorld:
         self.log = FlightLog(metadata={"scenario": scenario.name, "vehicle": airframe.name,
                                        "controller": controller, "seed": seed, "description": scenario.description})
         self._pending = sorted(scenario.actions, key=lambda a: a.time_s)
-        self._row = np.zeros(len(COLUMNS))
         self._flown = False
         self._disarmed_at: float | None = None
         self.outcome = RunOutcome.COMPLETED
@@ -96,8 +96,9 @@ class ScenarioWorld:
         """Log the tick, decide whether the run ends; if not, advance the physics by one controller period.
         Returns True when the run is over."""
         if self.record:
-            _fill_row(self._row, t, self.sim, self.reference, act)
-            self.log.append(self._row)
+            sim = self.sim
+            _fill_row(self.log.next_row(), t, sim.state, self.reference, sim.effectiveness, act.thrust_cmd_n,
+                      act.n_body, act.n_bar, act.configuration)
         self._flown = self._flown or act.flying
         verdict = _verdict(self.sim, act, self.scenario, self._flown)
         if verdict is RunOutcome.LANDED:
@@ -169,38 +170,56 @@ def run_scenario(
                      world.outcome, time.perf_counter() - started)
 
 
-def _fill_row(row: np.ndarray, t: float, sim: Simulator, ref: np.ndarray, act: ActuatorFrame) -> None:
-    s = sim.state
+@njit(cache=True)
+def _fill_row(row: np.ndarray, t: float, state: np.ndarray, ref: np.ndarray, lam: np.ndarray, cmd: np.ndarray,
+              n_body: np.ndarray, n_bar: np.ndarray, configuration: int) -> None:
+    """Write one flight-log row (fcsim.flightlog.COLUMNS) in place: time t (s), the simulator state (layout of
+    fcsim.physics.dynamics), the position reference ref (m, world), propeller effectiveness lam, and the
+    actuator frame's thrust commands cmd (N), n_body, n_bar (body) and configuration code."""
     row[0] = t
-    row[1:4] = s[0:3]
+    row[1:4] = state[0:3]
     row[4:7] = ref
-    row[7:10] = s[3:6]
-    row[10:14] = s[6:10]
-    row[14:17] = s[10:13]
-    row[17:21] = sim.rotor_thrust_n()
-    row[21:25] = act.thrust_cmd_n
-    row[25:29] = sim.effectiveness
-    row[29:32] = act.n_body
-    row[32:35] = act.n_bar
-    row[35] = act.configuration
+    row[7:17] = state[3:13]  # velocity, attitude, body rates
+    for i in range(4):
+        row[17 + i] = state[13 + i] * lam[i]  # thrust produced (Simulator.rotor_thrust_n)
+    row[21:25] = cmd
+    row[25:29] = lam
+    row[29:32] = n_body
+    row[32:35] = n_bar
+    row[35] = configuration
 
 
 _FLIPPED_COS = math.cos(math.radians(100))
 
 
+@njit(cache=True)
+def _state_checks(s: np.ndarray) -> tuple[bool, bool, bool]:
+    """(diverged, outside the flight area, flipped over) of a simulator state (layout of
+    fcsim.physics.dynamics).
+
+    Diverged: the sum of the state is not finite; summed in numpy's order for 17 elements (8 pairwise
+    accumulators, then the last), so that it overflows exactly when `s.sum()` does.
+    Outside: a position coordinate beyond FLIGHT_AREA_M. Flipped: body z more than 100 deg from world z.
+    """
+    r0, r1, r2, r3 = s[0] + s[8], s[1] + s[9], s[2] + s[10], s[3] + s[11]
+    r4, r5, r6, r7 = s[4] + s[12], s[5] + s[13], s[6] + s[14], s[7] + s[15]
+    total = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7)) + s[16]
+    outside = max(abs(s[0]), abs(s[1]), abs(s[2])) > FLIGHT_AREA_M
+    tilt_cos = 1 - 2 * (s[7] ** 2 + s[8] ** 2)  # body z . world z
+    return not math.isfinite(total), outside, tilt_cos < _FLIPPED_COS
+
+
 def _verdict(sim: Simulator, act: ActuatorFrame, scenario: Scenario, flown: bool) -> RunOutcome | None:
     """How the run ends at this tick, if it does."""
-    s = sim.state
-    total = float(s.sum())
-    if not math.isfinite(total):
+    diverged, outside, flipped = _state_checks(sim.state)
+    if diverged:
         return RunOutcome.DIVERGED
-    if max(abs(s[0]), abs(s[1]), abs(s[2])) > FLIGHT_AREA_M:
+    if outside:
         return RunOutcome.LOST_CONTROL
     if sim.touchdowns and sim.touchdowns[-1].vertical_speed_m_s > CRASH_SPEED_M_S:
         return RunOutcome.CRASHED
     if flown and scenario.end_when_disarmed and not act.armed:
         return RunOutcome.LANDED
-    tilt_cos = 1 - 2 * (s[7] ** 2 + s[8] ** 2)  # body z . world z
-    if act.flying and tilt_cos < _FLIPPED_COS:
+    if act.flying and flipped:
         return RunOutcome.LOST_CONTROL
     return None

@@ -1,0 +1,54 @@
+"""The runner's per-tick bookkeeping against its plain-numpy meaning: the flight-log row and the state checks
+behind the verdicts (fcsim.runner), and FlightLog.next_row."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from fcsim.flightlog import COLUMNS, INDEX, FlightLog
+from fcsim.physics import dynamics as dyn
+from fcsim.runner import _FLIPPED_COS, FLIGHT_AREA_M, _fill_row, _state_checks
+
+
+def _plain_checks(s: np.ndarray) -> tuple[bool, bool, bool]:
+    """The checks as numpy states them: sum finite, position within the area, body z tilt."""
+    with np.errstate(over="ignore"):
+        return (not math.isfinite(float(s.sum())), bool(max(abs(s[0]), abs(s[1]), abs(s[2])) > FLIGHT_AREA_M),
+                bool(1 - 2 * (s[7] ** 2 + s[8] ** 2) < _FLIPPED_COS))
+
+
+def test_state_checks_agree_with_numpy_including_overflow() -> None:
+    rng = np.random.default_rng(7)
+    states = [rng.standard_normal(dyn.STATE_SIZE) * 10.0 ** rng.integers(-3, 3, dyn.STATE_SIZE)
+              for _ in range(2000)]
+    huge = np.zeros(dyn.STATE_SIZE)
+    huge[[0, 1, 16]] = 1e308, 1e308, -1e308  # numpy's sum overflows
+    finite = np.zeros(dyn.STATE_SIZE)
+    finite[[0, 1, 8]] = 1e308, 1e308, -1e308  # numpy's pairwise sum does not (a running sum would)
+    nan = np.zeros(dyn.STATE_SIZE)
+    nan[12] = np.nan
+    flipped = np.zeros(dyn.STATE_SIZE)
+    flipped[7] = 1.0  # 180 deg about x
+    for s in [*states, huge, finite, nan, flipped, -huge]:
+        assert _state_checks(s) == _plain_checks(s)
+
+
+def test_fill_row_writes_the_named_columns_in_place() -> None:
+    log = FlightLog()
+    for _ in range(1025):  # past the first growth
+        log.next_row()
+    state = np.arange(dyn.STATE_SIZE, dtype=float)
+    lam = np.array([1.0, 0.5, 0.0, 1.0])
+    _fill_row(log.next_row(), 1.5, state, np.array([7.0, 8.0, 9.0]), lam, np.array([1.0, 2.0, 3.0, 4.0]),
+              np.array([0.1, 0.2, 0.3]), np.array([0.4, 0.5, 0.6]), 2)
+    assert len(log) == 1026
+    row = dict(zip(COLUMNS, log.data[-1], strict=True))
+    assert row["t"] == 1.5 and (row["x"], row["z"], row["y_ref"]) == (0.0, 2.0, 8.0)
+    assert (row["vx"], row["qw"], row["r"]) == (3.0, 6.0, 12.0)
+    assert [row[f"F{i}"] for i in range(1, 5)] == [13.0, 7.0, 0.0, 16.0]
+    assert [row[f"cmd{i}"] for i in range(1, 5)] == [1.0, 2.0, 3.0, 4.0]
+    assert [row[f"lam{i}"] for i in range(1, 5)] == lam.tolist()
+    assert (row["n_z"], row["nbar_x"], row["config"]) == (0.3, 0.4, 2.0)
+    assert not log.data[:-1, INDEX["t"]].any()
