@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from fcsim.physics import dynamics as dyn
-from fcsim.physics.environment import TYPICAL_NOISE, SensorNoise, Wind
+from fcsim.physics.environment import TYPICAL_NOISE, NormalDraws, SensorNoise, Wind
 from fcsim.physics.simulator import Simulator
 from firmware_py.airframe import GRAVITY, ROTOR_SPIN_SIGNS, load_airframe
 
@@ -446,6 +446,13 @@ def test_determinism() -> None:
     s3, f3 = run_noisy(8)
     assert not np.array_equal(s1, s3)  # different gusts
     assert not np.array_equal(f1[0][2:5], f3[0][2:5])  # different sensor noise
+
+
+def test_normal_draws_in_blocks_are_the_per_call_draws() -> None:
+    draws = NormalDraws(np.random.default_rng(5), 15, block=4)
+    rng = np.random.default_rng(5)
+    for _ in range(10):  # across block boundaries
+        assert draws.next().tobytes() == rng.standard_normal(15).tobytes()
 
 
 def test_noise_free_sensor_frame_is_truth() -> None:

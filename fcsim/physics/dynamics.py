@@ -299,9 +299,16 @@ def lowest_foot_height(x: np.ndarray, k: np.ndarray) -> float:
     return lowest
 
 
+# Layout of the sensor_readings array: position, velocity, attitude, gyro, accelerometer, rotor speeds.
+READINGS_SIZE = 20
+READINGS = (slice(0, 3), slice(3, 6), slice(6, 10), slice(10, 13), slice(13, 16), slice(16, 20))
+
+
 @njit(cache=True)
 def sensor_readings(x, lam, k, wind, normals, sigma):
-    """Noisy sensor arrays from the state: position, velocity, attitude, gyro, accelerometer, rotor speeds.
+    """Noisy sensor readings of the state in one (READINGS_SIZE,) array, laid out as READINGS: position (m,
+    world), velocity (m/s, world), attitude (unit quaternion), gyro (rad/s, body), accelerometer (m/s^2, body),
+    rotor speeds (rad/s). One array, not six: handing arrays back to Python costs more than computing them.
 
     normals: (15,) standard normal draws; sigma: (5,) one-sigma noise of position (m), velocity (m/s),
     attitude (rad, small rotation about each body axis), gyro (rad/s), accelerometer (m/s^2).
@@ -312,10 +319,11 @@ def sensor_readings(x, lam, k, wind, normals, sigma):
     R = rotation_matrix(x[6:10])
     acc_w = dx[3:6].copy()
     acc_w[2] += k[K_GRAVITY]
-    pos = x[0:3] + sigma[0] * normals[0:3]
-    vel = x[3:6] + sigma[1] * normals[3:6]
-    rate = x[10:13] + sigma[3] * normals[9:12]
-    accel = R.T @ acc_w + sigma[4] * normals[12:15]
+    out = np.empty(READINGS_SIZE)
+    out[0:3] = x[0:3] + sigma[0] * normals[0:3]
+    out[3:6] = x[3:6] + sigma[1] * normals[3:6]
+    out[10:13] = x[10:13] + sigma[3] * normals[9:12]
+    out[13:16] = R.T @ acc_w + sigma[4] * normals[12:15]
     q = x[6:10]
     h0, h1, h2 = 0.5 * sigma[2] * normals[6], 0.5 * sigma[2] * normals[7], 0.5 * sigma[2] * normals[8]
     quat = np.empty(4)
@@ -324,5 +332,6 @@ def sensor_readings(x, lam, k, wind, normals, sigma):
     quat[2] = q[0] * h1 - q[1] * h2 + q[2] + q[3] * h0
     quat[3] = q[0] * h2 + q[1] * h1 - q[2] * h0 + q[3]
     quat /= math.sqrt(quat[0] ** 2 + quat[1] ** 2 + quat[2] ** 2 + quat[3] ** 2)
-    speeds = np.sqrt(np.maximum(x[13:17], 0.0) / k[K_KT])
-    return pos, vel, quat, rate, accel, speeds
+    out[6:10] = quat
+    out[16:20] = np.sqrt(np.maximum(x[13:17], 0.0) / k[K_KT])
+    return out

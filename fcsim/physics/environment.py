@@ -40,6 +40,27 @@ TYPICAL_NOISE = SensorNoise(position_m=0.002, velocity_m_s=0.005, attitude_rad=0
                             accel_m_s2=0.05)
 
 
+class NormalDraws:
+    """Standard normal draws from a seeded generator, `width` per call to `next`, drawn `block` calls at a time:
+    the same numbers in the same order as rng.standard_normal(width) per call (numpy's Generator keeps no
+    state between calls but the bit generator's), at a fraction of the cost of a numpy call per tick.
+    The generator must serve this object alone (it runs ahead of the draws handed out)."""
+
+    def __init__(self, rng: np.random.Generator, width: int, block: int = 256) -> None:
+        self._rng = rng
+        self._shape = (block, width)
+        self._rows = np.empty((0, width))
+        self._next = 0
+
+    def next(self) -> np.ndarray:
+        """The next `width` draws (a view of the block: writable, as numba compiles read-only arrays apart)."""
+        if self._next == len(self._rows):
+            self._rows = self._rng.standard_normal(self._shape)
+            self._next = 0
+        self._next += 1
+        return self._rows[self._next - 1]
+
+
 @dataclass
 class GustProcess:
     """Seeded first-order Gauss-Markov gust velocity (m/s, world), advanced in steps of dt."""
@@ -50,12 +71,18 @@ class GustProcess:
 
     def advance(self, dt: float) -> np.ndarray:
         """Wind velocity (m/s, world) for the next dt seconds."""
-        w = self.wind
-        if w.gust_std_m_s <= 0:
+        if self.calm:
             return self._mean
+        w = self.wind
         a = math.exp(-dt / w.gust_time_constant_s)
-        self.state = a * self.state + w.gust_std_m_s * math.sqrt(1 - a * a) * self.rng.standard_normal(3)
+        self.state = a * self.state + w.gust_std_m_s * math.sqrt(1 - a * a) * self._normals.next()
         return self._mean + self.state
+
+    @property
+    def calm(self) -> bool:
+        """No gusts: the wind is the mean and no random numbers are drawn."""
+        return self.wind.gust_std_m_s <= 0
 
     def __post_init__(self) -> None:
         self._mean = np.asarray(self.wind.mean_m_s, dtype=float)
+        self._normals = NormalDraws(self.rng, 3)

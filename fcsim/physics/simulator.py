@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fcsim.physics import dynamics as dyn
-from fcsim.physics.environment import NO_NOISE, GustProcess, SensorNoise, Wind
+from fcsim.physics.environment import NO_NOISE, GustProcess, NormalDraws, SensorNoise, Wind
 from firmware_py.airframe import Airframe
 from firmware_py.frames import SensorFrame, TruthFrame
 
@@ -56,8 +56,9 @@ class Simulator:
         self.dt = 1.0 / physics_rate_hz
         self.params = dyn.pack_params(airframe, self.wind.drag_n_s_m)
         rng = np.random.default_rng(seed)
-        self._sensor_rng = np.random.default_rng(rng.integers(2**63))
+        self._sensor_draws = NormalDraws(np.random.default_rng(rng.integers(2**63)), 15)
         self._gusts = GustProcess(self.wind, np.random.default_rng(rng.integers(2**63)))
+        self._calm = self._gusts.calm
         self.state = np.zeros(dyn.STATE_SIZE)
         self.state[6] = 1.0
         self.effectiveness = np.ones(4)  # lambda_i: 1 healthy, 0 propeller lost
@@ -67,6 +68,7 @@ class Simulator:
         self._last_cmd = np.zeros(4)
         self._before = np.empty(dyn.STATE_SIZE)  # state before the step of a touchdown
         self._wind = np.asarray(self.wind.mean_m_s, dtype=float)
+        self._period_s, self._period_steps = 0.0, 0  # advance's last duration (s) and its physics steps
         self.place_on_ground()
 
     # --- set-up -----------------------------------------------------------------------------------------
@@ -103,9 +105,12 @@ class Simulator:
 
     def advance(self, thrust_cmd_n: np.ndarray, duration_s: float) -> None:
         """Hold the rotor thrust command (N, 0 = stop) for duration_s (a whole number of physics steps)."""
-        steps = int(round(duration_s / self.dt))
+        if duration_s != self._period_s:
+            self._period_s, self._period_steps = duration_s, int(round(duration_s / self.dt))
+        steps = self._period_steps
         self._last_cmd = np.asarray(thrust_cmd_n, dtype=float)
-        self._wind = self._gusts.advance(steps * self.dt)
+        if not self._calm:  # else the wind stays the mean
+            self._wind = self._gusts.advance(steps * self.dt)
         before = self._before
         while steps > 0:
             # Touchdowns are found at the physics step, not at the end of the command period.
@@ -144,8 +149,11 @@ class Simulator:
 
     def _readings(self, draws: np.ndarray, sigma: np.ndarray) -> tuple[np.ndarray, ...]:
         """dyn.sensor_readings of the current state: (position, velocity, attitude, rate, specific force, rotor
-        speeds); draws (15,) standard normals scaled by sigma (5,), both zero for the truth."""
-        return dyn.sensor_readings(self.state, self.effectiveness, self.params, self._wind, draws, sigma)
+        speeds), views of one new array; draws (15,) standard normals scaled by sigma (5,), both zero for the
+        truth."""
+        r = dyn.sensor_readings(self.state, self.effectiveness, self.params, self._wind, draws, sigma)
+        p, v, q, w, f, s = dyn.READINGS
+        return r[p], r[v], r[q], r[w], r[f], r[s]
 
     def specific_force_body(self) -> np.ndarray:
         """Accelerometer truth: (acceleration + g e3) in body axes (m/s^2), contact and drag included."""
@@ -153,7 +161,7 @@ class Simulator:
 
     def sensor_frame(self, seq: int) -> SensorFrame:
         """Noisy measurements of the current state (the flight controller's only view of it)."""
-        draws = self._sensor_rng.standard_normal(15) if self._noisy else _NO_DRAWS
+        draws = self._sensor_draws.next() if self._noisy else _NO_DRAWS
         return SensorFrame(seq, self.time_s, *self._readings(draws, self._sigma))
 
     def truth_frame(self, seq: int) -> TruthFrame:
