@@ -92,20 +92,16 @@ def rotation_matrix(q: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
-def foot_position_body(i: int, k: np.ndarray) -> np.ndarray:
-    """Foot i (under rotor i) in body axes, m."""
+def foot_position_body(i: int, k: np.ndarray) -> tuple[float, float, float]:
+    """Foot i (under rotor i) in body axes, m (a tuple: no array allocated in the inner loops)."""
     ell = k[K_ARM]
-    r = np.zeros(3)
     if i == 0:
-        r[0] = ell
-    elif i == 1:
-        r[1] = ell
-    elif i == 2:
-        r[0] = -ell
-    else:
-        r[1] = -ell
-    r[2] = -k[K_LEG]
-    return r
+        return ell, 0.0, -k[K_LEG]
+    if i == 1:
+        return 0.0, ell, -k[K_LEG]
+    if i == 2:
+        return -ell, 0.0, -k[K_LEG]
+    return 0.0, -ell, -k[K_LEG]
 
 
 @njit(cache=True)
@@ -215,16 +211,25 @@ def motor_command_limits(cmd: np.ndarray, k: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
+def _stage(out: np.ndarray, x: np.ndarray, h: float, slope: np.ndarray) -> np.ndarray:
+    """out = x + h slope (the Euler step of h seconds along slope), returned."""
+    for j in range(STATE_SIZE):
+        out[j] = x[j] + h * slope[j]
+    return out
+
+
+@njit(cache=True)
 def _rk4_step(
     x: np.ndarray, target: np.ndarray, c: float, lam: np.ndarray, k: np.ndarray, wind: np.ndarray, dt: float
 ) -> None:
     """One RK4 step of dt seconds in place: rigid body with the rotor thrusts held at their start-of-step
     values, then the rotor states moved exactly along the first-order lag (c = exp(-dt/sigma)) to `target`."""
     thrust = x[13:17].copy()
+    xs = np.empty(STATE_SIZE)  # the state at an inner stage, x + h k
     k1 = derivative(x, thrust, lam, k, wind)
-    k2 = derivative(x + 0.5 * dt * k1, thrust, lam, k, wind)
-    k3 = derivative(x + 0.5 * dt * k2, thrust, lam, k, wind)
-    k4 = derivative(x + dt * k3, thrust, lam, k, wind)
+    k2 = derivative(_stage(xs, x, 0.5 * dt, k1), thrust, lam, k, wind)
+    k3 = derivative(_stage(xs, x, 0.5 * dt, k2), thrust, lam, k, wind)
+    k4 = derivative(_stage(xs, x, dt, k3), thrust, lam, k, wind)
     for j in range(13):
         x[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
     norm = math.sqrt(x[6] ** 2 + x[7] ** 2 + x[8] ** 2 + x[9] ** 2)
