@@ -92,20 +92,16 @@ def rotation_matrix(q: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
-def foot_position_body(i: int, k: np.ndarray) -> np.ndarray:
-    """Foot i (under rotor i) in body axes, m."""
+def foot_position_body(i: int, k: np.ndarray) -> tuple[float, float, float]:
+    """Foot i (under rotor i) in body axes, m (a tuple: no array allocated in the inner loops)."""
     ell = k[K_ARM]
-    r = np.zeros(3)
     if i == 0:
-        r[0] = ell
-    elif i == 1:
-        r[1] = ell
-    elif i == 2:
-        r[0] = -ell
-    else:
-        r[1] = -ell
-    r[2] = -k[K_LEG]
-    return r
+        return ell, 0.0, -k[K_LEG]
+    if i == 1:
+        return 0.0, ell, -k[K_LEG]
+    if i == 2:
+        return -ell, 0.0, -k[K_LEG]
+    return 0.0, -ell, -k[K_LEG]
 
 
 @njit(cache=True)
@@ -215,16 +211,25 @@ def motor_command_limits(cmd: np.ndarray, k: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
+def _stage(out: np.ndarray, x: np.ndarray, h: float, slope: np.ndarray) -> np.ndarray:
+    """out = x + h slope (the Euler step of h seconds along slope), returned."""
+    for j in range(STATE_SIZE):
+        out[j] = x[j] + h * slope[j]
+    return out
+
+
+@njit(cache=True)
 def _rk4_step(
     x: np.ndarray, target: np.ndarray, c: float, lam: np.ndarray, k: np.ndarray, wind: np.ndarray, dt: float
 ) -> None:
     """One RK4 step of dt seconds in place: rigid body with the rotor thrusts held at their start-of-step
     values, then the rotor states moved exactly along the first-order lag (c = exp(-dt/sigma)) to `target`."""
     thrust = x[13:17].copy()
+    xs = np.empty(STATE_SIZE)  # the state at an inner stage, x + h k
     k1 = derivative(x, thrust, lam, k, wind)
-    k2 = derivative(x + 0.5 * dt * k1, thrust, lam, k, wind)
-    k3 = derivative(x + 0.5 * dt * k2, thrust, lam, k, wind)
-    k4 = derivative(x + dt * k3, thrust, lam, k, wind)
+    k2 = derivative(_stage(xs, x, 0.5 * dt, k1), thrust, lam, k, wind)
+    k3 = derivative(_stage(xs, x, 0.5 * dt, k2), thrust, lam, k, wind)
+    k4 = derivative(_stage(xs, x, dt, k3), thrust, lam, k, wind)
     for j in range(13):
         x[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
     norm = math.sqrt(x[6] ** 2 + x[7] ** 2 + x[8] ** 2 + x[9] ** 2)
@@ -299,9 +304,16 @@ def lowest_foot_height(x: np.ndarray, k: np.ndarray) -> float:
     return lowest
 
 
+# Layout of the sensor_readings array: position, velocity, attitude, gyro, accelerometer, rotor speeds.
+READINGS_SIZE = 20
+READINGS = (slice(0, 3), slice(3, 6), slice(6, 10), slice(10, 13), slice(13, 16), slice(16, 20))
+
+
 @njit(cache=True)
 def sensor_readings(x, lam, k, wind, normals, sigma):
-    """Noisy sensor arrays from the state: position, velocity, attitude, gyro, accelerometer, rotor speeds.
+    """Noisy sensor readings of the state in one (READINGS_SIZE,) array, laid out as READINGS: position (m,
+    world), velocity (m/s, world), attitude (unit quaternion), gyro (rad/s, body), accelerometer (m/s^2, body),
+    rotor speeds (rad/s). One array, not six: handing arrays back to Python costs more than computing them.
 
     normals: (15,) standard normal draws; sigma: (5,) one-sigma noise of position (m), velocity (m/s),
     attitude (rad, small rotation about each body axis), gyro (rad/s), accelerometer (m/s^2).
@@ -312,10 +324,11 @@ def sensor_readings(x, lam, k, wind, normals, sigma):
     R = rotation_matrix(x[6:10])
     acc_w = dx[3:6].copy()
     acc_w[2] += k[K_GRAVITY]
-    pos = x[0:3] + sigma[0] * normals[0:3]
-    vel = x[3:6] + sigma[1] * normals[3:6]
-    rate = x[10:13] + sigma[3] * normals[9:12]
-    accel = R.T @ acc_w + sigma[4] * normals[12:15]
+    out = np.empty(READINGS_SIZE)
+    out[0:3] = x[0:3] + sigma[0] * normals[0:3]
+    out[3:6] = x[3:6] + sigma[1] * normals[3:6]
+    out[10:13] = x[10:13] + sigma[3] * normals[9:12]
+    out[13:16] = R.T @ acc_w + sigma[4] * normals[12:15]
     q = x[6:10]
     h0, h1, h2 = 0.5 * sigma[2] * normals[6], 0.5 * sigma[2] * normals[7], 0.5 * sigma[2] * normals[8]
     quat = np.empty(4)
@@ -324,5 +337,6 @@ def sensor_readings(x, lam, k, wind, normals, sigma):
     quat[2] = q[0] * h1 - q[1] * h2 + q[2] + q[3] * h0
     quat[3] = q[0] * h2 + q[1] * h1 - q[2] * h0 + q[3]
     quat /= math.sqrt(quat[0] ** 2 + quat[1] ** 2 + quat[2] ** 2 + quat[3] ** 2)
-    speeds = np.sqrt(np.maximum(x[13:17], 0.0) / k[K_KT])
-    return pos, vel, quat, rate, accel, speeds
+    out[6:10] = quat
+    out[16:20] = np.sqrt(np.maximum(x[13:17], 0.0) / k[K_KT])
+    return out
