@@ -40,7 +40,7 @@ class InstanceConfig:
     mode: str = "lockstep"  # or "realtime"
     speed: str = "1"  # lockstep pacing: "1", "N", "max"
     scenario: str | None = None  # None: the service (on the ground, until stopped)
-    pin: bool = True  # lockstep: run both processes on one core (see Instance.start)
+    pin: bool = False  # lockstep: run both processes on one core (see Instance.start)
     fc_args: tuple[str, ...] = ()  # more flight-controller process options (MAVLink: see firmware_py.process)
 
     def port_map(self) -> str:
@@ -111,8 +111,9 @@ class Instance:
         if self.log_out:
             phys_cmd += ["--log-out", str(self.log_out)]
         die_with_parent = _die_with_parent(os.getpid())
-        # In lockstep the two processes take turns and never run at once: on one core the hand-over is a local
-        # wake-up instead of a cross-core one, which on these virtual machines halves the round trip.
+        # In lockstep the two processes take turns and never run at once. On one core the hand-over is a local
+        # wake-up instead of a cross-core one: on the virtual machine of 2026-12-15 that halved the round trip,
+        # on that of 2026-12-18 (zenoh on one worker thread) it lengthened it by 15-25 %. Off by default.
         cpu = self._core() if c.pin and c.mode == "lockstep" else None
         # Children start with SIGINT blocked (the mask survives exec): a Ctrl-C to the terminal's process group
         # reaches the launcher alone, which then stops both children in order with SIGTERM. It also keeps a
