@@ -75,7 +75,7 @@ class FlightControllerProcess:
             if args.mavlink:
                 self._spawn_endpoint(args)  # it starts while the controllers are prepared
             self.fc.prepare()  # before connecting: the physics waits for the first answer
-            self.session = instance_session(args.instance, "fc")
+            self.session = instance_session(args.instance, "fc", lockstep=args.mode == "lockstep")
             self.sensors = Inbox(self.session, key(args.instance, "sensors"))
             self.faults = Inbox(self.session, key(args.instance, "faults"))
             self.put_actuators = publisher(self.session, key(args.instance, "actuators"))

@@ -2,8 +2,9 @@
 
 Keys: fcsim/<instance>/{sensors, actuators, faults, events, truth}. Default configuration: peer mode,
 multicast and gossip scouting off, listening on loopback only (environment.md), and the low-latency unicast
-transport (no batching; QoS off), which every peer of an instance must use too. Zenoh's own threads: one worker
-for everything (RUNTIME, unless ZENOH_RUNTIME says otherwise). Instance N uses
+transport (no batching; QoS off), which every peer of an instance must use too. Zenoh's own threads: in
+lockstep one worker for everything (LOCKSTEP_RUNTIME, unless ZENOH_RUNTIME says otherwise), zenoh's defaults
+otherwise. Instance N uses
 BASE_PORT + 10 N (physics) and BASE_PORT + 10 N + 1 (flight controller). Another host joins by passing its
 own endpoints (`connect`) or a zenohd router, e.g. FCSIM_ZENOH_CONNECT=tcp/10.0.0.5:7447.
 """
@@ -47,26 +48,26 @@ def check_port_free(port: int, host: str = "127.0.0.1") -> None:
                             "pick another --instance") from exc
 
 
-# zenoh-runtime's configuration (RON): receiving, sending, the network and accepting all run on the one worker of
-# the application runtime. A frame then reaches a subscriber's callback on the thread that read it from the
-# socket, with no hand-over between zenoh's threads (lockstep paper-case1 measured 4.1x -> 4.4x real time, round
-# trip median 0.41 -> 0.38 ms).
-# A put from inside a callback writes to the socket itself (low-latency transport), so a flight controller that
-# answers in its callback does not wait for the worker it occupies.
-RUNTIME = ("(rx: (handover: app), tx: (handover: app), net: (handover: app), acc: (handover: app), "
-           "app: (worker_threads: 1))")
+# zenoh-runtime's configuration (RON) for lockstep: receiving, sending, the network and accepting all run on the one
+# worker of the application runtime, so a frame reaches a subscriber's callback on the thread that read it from
+# the socket, with no hand-over between zenoh's threads (lockstep paper-case1 measured 4.1x -> 4.4x real time,
+# round trip median 0.41 -> 0.38 ms). Not in real time, where it gained nothing and the loop missed more deadlines
+# under a MAVLink flood (0.01-0.32 % in six runs, and 5.7 % once in a suite run, against 0.01-0.14 % with zenoh's
+# default threads); a likely cause is the loop thread, at SCHED_FIFO, waiting for the GIL that the one busy
+# worker, at normal priority, holds in a callback when it is preempted.
+LOCKSTEP_RUNTIME = ("(rx: (handover: app), tx: (handover: app), net: (handover: app), acc: (handover: app), "
+                    "app: (worker_threads: 1))")
 
 
-def _configure_runtime() -> None:
-    """Set ZENOH_RUNTIME to RUNTIME unless the user set it (an empty value, which makes zenoh panic, counts as
-    unset). Zenoh reads it once, when the first session starts its runtime."""
+def use_lockstep_runtime() -> None:
+    """Set ZENOH_RUNTIME to LOCKSTEP_RUNTIME unless the user set it (an empty value, which makes zenoh panic,
+    counts as unset). Call before the process opens its first session: zenoh reads it once, then."""
     if not os.environ.get("ZENOH_RUNTIME"):
-        os.environ["ZENOH_RUNTIME"] = RUNTIME
+        os.environ["ZENOH_RUNTIME"] = LOCKSTEP_RUNTIME
 
 
 def open_session(listen: list[str], connect: list[str]) -> zenoh.Session:
     """A zenoh peer session. Extra connect endpoints come from FCSIM_ZENOH_CONNECT (comma-separated)."""
-    _configure_runtime()
     extra = [e for e in os.environ.get("FCSIM_ZENOH_CONNECT", "").split(",") if e]
     config = {
         "mode": "peer",
@@ -79,8 +80,11 @@ def open_session(listen: list[str], connect: list[str]) -> zenoh.Session:
     return zenoh.open(zenoh.Config.from_json5(json.dumps(config)))
 
 
-def instance_session(instance: int, role: str) -> zenoh.Session:
-    """The session of one process of an instance: listens on its own loopback port, connects to its peer."""
+def instance_session(instance: int, role: str, lockstep: bool) -> zenoh.Session:
+    """The session of one process of an instance: listens on its own loopback port, connects to its peer; in
+    lockstep on zenoh's one-worker runtime (the process's first session must be this one)."""
+    if lockstep:
+        use_lockstep_runtime()
     own = zenoh_port(instance, role)
     peer = zenoh_port(instance, "fc" if role == "physics" else "physics")
     check_port_free(own)

@@ -592,3 +592,16 @@ def test_service_processes_lock_their_memory_when_allowed():
         assert sentence.startswith("memory locked") and locked_kb > 10_000, out
     else:
         assert sentence.startswith("memory not locked") and locked_kb == 0, out
+
+
+@pytest.mark.parametrize("before", [None, "", "(app: (worker_threads: 2))"])
+def test_lockstep_runtime_leaves_a_users_zenoh_runtime_alone(monkeypatch: pytest.MonkeyPatch, before: str | None):
+    from firmware_py import transport
+
+    if before is None:
+        monkeypatch.delenv("ZENOH_RUNTIME", raising=False)
+    else:
+        monkeypatch.setenv("ZENOH_RUNTIME", before)
+    transport.use_lockstep_runtime()
+    # Unset or empty (which would make zenoh panic) becomes the one-worker runtime; a user's own value stays.
+    assert os.environ["ZENOH_RUNTIME"] == (before or transport.LOCKSTEP_RUNTIME)

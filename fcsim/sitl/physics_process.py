@@ -71,7 +71,7 @@ class PhysicsProcess:
         gc.freeze()  # what exists after start-up is never collected: no long collector pauses in the loop
         # The service runs until stopped: keep no flight log unless one was asked for.
         self.world.record = bool(args.scenario or args.log_out)
-        self.session = instance_session(args.instance, "physics")
+        self.session = instance_session(args.instance, "physics", lockstep=args.mode == "lockstep")
         self.put_sensors = publisher(self.session, key(args.instance, "sensors"))
         self.actuators = Inbox(self.session, key(args.instance, "actuators"))
         self.faults = Inbox(self.session, key(args.instance, "faults"))
