@@ -401,7 +401,7 @@ class ReducedAttitudeController:
         a = self.airframe
         spin = abs(float(rate[2]))
         point = family.nearest(spin)
-        has_previous = self._n_cmd is not None
+        has_previous = self._n_cmd is not None  # without one, any array stands in (numba types it, never reads it)
         self._n_cmd, x, self.n_body, f_nom = _observe(
             R, rate, force_world, self._n_cmd if has_previous else force_world, has_previous, t.max_tilt_rad,
             t.max_tilt_rate_rad_s * self.dt, t.min_axis_z, point.s_bar, point.thrust_bar, self.f_est,
