@@ -91,18 +91,15 @@ def instance_session(instance: int, role: str, lockstep: bool) -> zenoh.Session:
     return open_session([f"tcp/127.0.0.1:{own}"], [f"tcp/127.0.0.1:{peer}"])
 
 
-def subscribe(session: zenoh.Session, key_expr: str, on_payload: Callable[[bytes], None]) -> zenoh.Subscriber:
-    """Call on_payload(payload) for every sample of a key expression, on zenoh's thread (one sample at a time per
-    peer; the caller guards what it shares with its other threads). Undeclare the returned subscriber to stop."""
-    return session.declare_subscriber(key_expr, lambda sample: on_payload(sample.payload.to_bytes()))
-
-
 class Inbox:
     """Payloads of one key expression, queued by zenoh's callback thread; `get(timeout)` waits for one."""
 
     def __init__(self, session: zenoh.Session, key_expr: str) -> None:
         self._queue: queue.SimpleQueue[bytes] = queue.SimpleQueue()
-        self._sub = subscribe(session, key_expr, self._queue.put)
+        self._sub = session.declare_subscriber(key_expr, self._on_sample)
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        self._queue.put(sample.payload.to_bytes())
 
     def get(self, timeout: float | None) -> bytes | None:
         """The next payload, or None after timeout seconds."""

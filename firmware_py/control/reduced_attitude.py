@@ -282,9 +282,6 @@ class ReducedAttitudeController:
         self._tick = 0
         self._family_now: Family | None = None
         self._n_cmd: np.ndarray | None = None
-        self._outer_point: OperatingPoint | None = None  # outer_loop_frequency's memo
-        self._outer_ceiling = math.nan
-        self._outer_frequency = 0.0
 
     def _integrators(self, model) -> list[int]:
         """Integrators on both axis errors with two inputs; with one input, on the one that keeps the
@@ -379,11 +376,8 @@ class ReducedAttitudeController:
     def outer_loop_frequency(self, spin_rate: float, ceiling: float) -> float:
         """Natural frequency (rad/s) the position loop may use at |r| = spin_rate: the inner loop's slowest
         attitude mode divided by the time-scale separation, at most `ceiling`."""
-        point = self.flight.nearest(spin_rate)
-        if point is not self._outer_point or ceiling != self._outer_ceiling:  # the point changes rarely
-            self._outer_point, self._outer_ceiling = point, ceiling
-            self._outer_frequency = min(max(point.bandwidth_rad_s / self.tuning.time_scale_separation, 0.5), ceiling)
-        return self._outer_frequency
+        bandwidth = self.flight.nearest(spin_rate).bandwidth_rad_s
+        return min(max(bandwidth / self.tuning.time_scale_separation, 0.5), ceiling)
 
     def step(self, R: np.ndarray, rate: np.ndarray, force_world: np.ndarray, phase: Phase) -> np.ndarray:
         family = self.spin_up if phase is Phase.SPIN_UP else self.flight
