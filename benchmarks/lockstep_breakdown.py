@@ -81,6 +81,7 @@ SITECUSTOMIZE = textwrap.dedent("""
 """)
 
 SKIP_TICKS = 200  # start-up: caches, the first answers
+END_TICKS = 10  # the last ticks, whose later stamps (the next tick's) may be missing
 
 
 def _latest_at_or_before(stamps: np.ndarray, events: np.ndarray) -> np.ndarray:
@@ -119,7 +120,7 @@ def stages(physics: dict[str, np.ndarray], fc: dict[str, np.ndarray]) -> dict[st
         "  the same, CPU time of the physics loop's thread": cpu_physics,
         "whole tick (put of sensors k -> k+1)": ph_next - ph_put,
     }
-    return {name: d[SKIP_TICKS:-10] / 1e3 for name, d in out.items()}
+    return {name: d[SKIP_TICKS:-END_TICKS] / 1e3 for name, d in out.items()}
 
 
 def in_process(scenario: str, controller: str) -> dict[str, float]:
@@ -157,6 +158,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--controller", default="lqi", choices=("lqi", "mpc"))
     p.add_argument("--json", action="store_true", help="print a JSON document instead of the table")
     args = p.parse_args(argv)
+    from fcsim.scenarios import SCENARIOS
     from fcsim.sitl.launcher import run_in_processes
 
     with tempfile.TemporaryDirectory(prefix="fcsim-breakdown-") as tmp:
@@ -165,21 +167,14 @@ def main(argv: list[str] | None = None) -> int:
             "FCSIM_BREAKDOWN": tmp,
             "PYTHONPATH": os.pathsep.join(filter(None, [tmp, str(REPO), os.environ.get("PYTHONPATH")])),
         }
-        saved = {k: os.environ.get(k) for k in env}
-        os.environ.update(env)
-        try:
-            sys.stderr.write(f"{args.scenario} ({args.controller}) through two processes, lockstep, --speed max ...\n")
-            with open(os.devnull, "w") as quiet:
-                result = run_in_processes(
-                    args.scenario, controller=args.controller, instance=INSTANCE, speed="max", stderr=quiet
-                )
-        finally:
-            for k, v in saved.items():
-                os.environ.pop(k) if v is None else os.environ.__setitem__(k, v)
+        os.environ.update(env)  # read by the two processes the launcher starts; this one is not traced
+        sys.stderr.write(f"{args.scenario} ({args.controller}) through two processes, lockstep, --speed max ...\n")
+        with open(os.devnull, "w") as quiet:
+            result = run_in_processes(
+                args.scenario, controller=args.controller, instance=INSTANCE, speed="max", stderr=quiet
+            )
         physics, fc = (dict(np.load(Path(tmp) / f"{role}.npz")) for role in ("physics", "fc"))
     table = stages(physics, fc)
-    from fcsim.scenarios import SCENARIOS
-
     rtf = SCENARIOS[args.scenario].duration_s / result.wall_time_s
     summary = {
         "scenario": args.scenario,

@@ -110,7 +110,7 @@ class Instance:
             phys_cmd += ["--scenario", c.scenario]
         if self.log_out:
             phys_cmd += ["--log-out", str(self.log_out)]
-        die_with_parent = _die_with_parent(os.getpid())
+        preexec = _die_with_parent(os.getpid())
         # In lockstep the two processes take turns and never run at once. On one core the hand-over is a local
         # wake-up instead of a cross-core one: on the virtual machine of 2026-12-15 that halved the round trip,
         # on that of 2026-12-18 (zenoh on one worker thread) it lengthened it by 15-25 %. Off by default.
@@ -120,9 +120,9 @@ class Instance:
         # Ctrl-C from landing in a child between fork and exec. A Ctrl-C meanwhile is delivered right after.
         old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
         try:
-            self.procs["flight controller"] = subprocess.Popen(fc_cmd, preexec_fn=die_with_parent,
+            self.procs["flight controller"] = subprocess.Popen(fc_cmd, preexec_fn=preexec,
                                                                stderr=self.stderr, stdin=subprocess.DEVNULL)
-            self.procs["physics"] = subprocess.Popen(phys_cmd, preexec_fn=die_with_parent, stderr=self.stderr,
+            self.procs["physics"] = subprocess.Popen(phys_cmd, preexec_fn=preexec, stderr=self.stderr,
                                                      stdin=subprocess.DEVNULL)
             if cpu is not None:
                 for proc in self.procs.values():
