@@ -3,10 +3,10 @@
     .venv/bin/python benchmarks/lockstep_breakdown.py [--scenario paper-case1] [--controller lqi] [--json]
 
 Each process stamps its sensor and actuator frames on the way (time.perf_counter_ns, CLOCK_MONOTONIC, which the
-two processes share): the physics when its put of sensors k starts and returns, the flight controller when zenoh
-hands it the frame (the subscriber callback), when its loop takes it, when its put of actuators k starts and
-returns, and the physics likewise for the answer. The stamps are taken by wrappers around
-firmware_py.transport.Inbox and publisher, installed at interpreter start through a sitecustomize module in a
+two processes share): the physics when its put of sensors k starts and returns, the flight controller when its
+loop has the frame (FrameInbox.get returns) and when its put of actuators k starts and returns, and the physics
+when its loop has the answer. The stamps are taken by wrappers around firmware_py.transport.FrameInbox and
+publisher, installed at interpreter start through a sitecustomize module in a
 temporary directory (PYTHONPATH); the processes' own code is unchanged. Stages are matched by time (the latest
 stamp before, the first after), over the ticks after the first 200. The loop's own time (perf_counter) and its
 thread's CPU time (time.thread_time_ns) are both given for the two compute stages: equal figures mean the code
@@ -41,15 +41,11 @@ SITECUSTOMIZE = textwrap.dedent("""
             _wall.setdefault(name, []).append(time.perf_counter_ns())
             _cpu.setdefault(name, []).append(time.thread_time_ns())
 
-        _init, _on_sample, _get, _publisher = T.Inbox.__init__, T.Inbox._on_sample, T.Inbox.get, T.publisher
+        _init, _get, _publisher = T.FrameInbox.__init__, T.FrameInbox.get, T.publisher
 
         def _inbox_init(self, session, key_expr):
             self._topic = key_expr.rsplit("/", 1)[-1]
             _init(self, session, key_expr)
-
-        def _inbox_on_sample(self, sample):
-            _stamp("zenoh_" + self._topic)
-            _on_sample(self, sample)
 
         def _inbox_get(self, timeout):
             payload = _get(self, timeout)
@@ -68,7 +64,7 @@ SITECUSTOMIZE = textwrap.dedent("""
                 _stamp("sent_" + topic)
             return traced
 
-        T.Inbox.__init__, T.Inbox._on_sample, T.Inbox.get = _inbox_init, _inbox_on_sample, _inbox_get
+        T.FrameInbox.__init__, T.FrameInbox.get = _inbox_init, _inbox_get
         T.publisher = _traced_publisher
 
         @atexit.register
@@ -94,14 +90,12 @@ def _index_after(stamps: np.ndarray, events: np.ndarray) -> np.ndarray:
 
 def stages(physics: dict[str, np.ndarray], fc: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     """Per-tick durations (us) of each stage, from the two processes' stamps (ns)."""
-    fc_zenoh, fc_taken = fc["zenoh_sensors"], fc["taken_sensors"]
-    fc_put, fc_sent = fc["put_actuators"], fc["sent_actuators"]
+    fc_taken, fc_put, fc_sent = fc["taken_sensors"], fc["put_actuators"], fc["sent_actuators"]
     n = min(len(fc_put), len(fc_taken))
-    fc_zenoh, fc_taken, fc_put, fc_sent = fc_zenoh[:n], fc_taken[:n], fc_put[:n], fc_sent[:n]
-    ph_put = _latest_at_or_before(physics["put_sensors"], fc_zenoh)
+    fc_taken, fc_put, fc_sent = fc_taken[:n], fc_put[:n], fc_sent[:n]
+    ph_put = _latest_at_or_before(physics["put_sensors"], fc_taken)
     ph_sent = physics["sent_sensors"][_index_after(physics["sent_sensors"], ph_put)]
-    ph_zenoh = physics["zenoh_actuators"][_index_after(physics["zenoh_actuators"], fc_put)]
-    i_taken = _index_after(physics["taken_actuators"], ph_zenoh)
+    i_taken = _index_after(physics["taken_actuators"], fc_put)
     ph_taken = physics["taken_actuators"][i_taken]
     i_next = _index_after(physics["put_sensors"], ph_taken + 1)
     ph_next = physics["put_sensors"][i_next]
@@ -109,13 +103,11 @@ def stages(physics: dict[str, np.ndarray], fc: dict[str, np.ndarray]) -> dict[st
     cpu_physics = physics["cpu_put_sensors"][i_next] - physics["cpu_taken_actuators"][i_taken]
     out = {
         "physics put of sensors (returns)": ph_sent - ph_put,
-        "sensors: physics put -> FC callback": fc_zenoh - ph_put,
-        "sensors: FC callback -> FC loop": fc_taken - fc_zenoh,
+        "sensors: physics put -> FC loop has the frame": fc_taken - ph_put,
         "FC loop: frame taken -> put of actuators": fc_put - fc_taken,
         "  the same, CPU time of the FC loop's thread": cpu_fc,
         "FC put of actuators (returns)": fc_sent - fc_put,
-        "actuators: FC put -> physics callback": ph_zenoh - fc_put,
-        "actuators: physics callback -> physics loop": ph_taken - ph_zenoh,
+        "actuators: FC put -> physics loop has the answer": ph_taken - fc_put,
         "physics loop: answer taken -> put of sensors k+1": ph_next - ph_taken,
         "  the same, CPU time of the physics loop's thread": cpu_physics,
         "whole tick (put of sensors k -> k+1)": ph_next - ph_put,

@@ -44,7 +44,7 @@ from firmware_py.mavlink.params import ParamStore
 from firmware_py.mavlink.relay import Channel, ControlBridge, RelayClosed
 from firmware_py.script import CommandScript, ScriptError
 from firmware_py.service import FrameGate, serve
-from firmware_py.transport import Inbox, PortInUse, instance_session, key, publisher
+from firmware_py.transport import FrameInbox, Inbox, PortInUse, instance_session, key, publisher
 
 PHYSICS_TIMEOUT_S = 0.1
 ENDPOINT_READY_S = 60.0  # wall s for the endpoint process to start (imports on a loaded machine)
@@ -76,7 +76,7 @@ class FlightControllerProcess:
                 self._spawn_endpoint(args)  # it starts while the controllers are prepared
             self.fc.prepare()  # before connecting: the physics waits for the first answer
             self.session = instance_session(args.instance, "fc", lockstep=args.mode == "lockstep")
-            self.sensors = Inbox(self.session, key(args.instance, "sensors"))
+            self.sensors = FrameInbox(self.session, key(args.instance, "sensors"))
             self.faults = Inbox(self.session, key(args.instance, "faults"))
             self.put_actuators = publisher(self.session, key(args.instance, "actuators"))
             self.put_event = publisher(self.session, key(args.instance, "events"))

@@ -16,6 +16,7 @@ import os
 import queue
 import socket
 import threading
+import time
 from collections.abc import Callable
 
 import zenoh
@@ -92,7 +93,8 @@ def instance_session(instance: int, role: str, lockstep: bool) -> zenoh.Session:
 
 
 class Inbox:
-    """Payloads of one key expression, queued by zenoh's callback thread; `get(timeout)` waits for one."""
+    """Payloads of one key expression, queued by zenoh's callback thread; `get(timeout)` waits for one. For keys
+    read now and then (faults, events, truth); a lockstep loop takes its peer's frames from a FrameInbox."""
 
     def __init__(self, session: zenoh.Session, key_expr: str) -> None:
         self._queue: queue.SimpleQueue[bytes] = queue.SimpleQueue()
@@ -117,6 +119,76 @@ class Inbox:
                 out.append(self._queue.get_nowait())
             except queue.Empty:
                 return out
+
+
+# A lockstep loop spins this long (s) for its peer's frame before it sleeps: in lockstep the answer usually comes
+# within 0.3 ms, and a core that keeps running hands over sooner than one that idles and is woken (paper-case1 in
+# lockstep 6.6-7.1x -> 7.8-8.3x real time on the 2-core virtual machine of 2026-12-18). While it spins it yields
+# the core to any other thread at every turn.
+SPIN_S = 0.0005
+# A get() asleep in zenoh's channel is woken this often (s) to look at its timeout and let signal handlers run.
+WAKE_S = 0.005
+FRAME_RING = 64  # frames a FrameInbox keeps unread; a newer one pushes the oldest out
+
+
+class FrameInbox:
+    """The frames of the one key a lockstep loop waits on each tick (sensors, actuators), taken by the loop's own
+    thread from zenoh's ring channel: no Python callback thread between zenoh and the loop. `get(timeout)` spins
+    (yielding the core) for SPIN_S, then sleeps in the channel. A sleeping get() is woken every WAKE_S by a DELETE
+    on the key that a helper thread publishes to this session only; DELETE samples are never frames.
+    In real time the loop takes what arrived with `drain`; the ring keeps the newest FRAME_RING frames.
+    """
+
+    def __init__(self, session: zenoh.Session, key_expr: str) -> None:
+        self._sub = session.declare_subscriber(key_expr, zenoh.handlers.RingChannel(FRAME_RING))
+        self._wake = session.declare_publisher(key_expr, allowed_destination=zenoh.Locality.SESSION_LOCAL)
+        self._asleep_since: float | None = None  # time.monotonic() when get() went to sleep in the channel
+        self._waker: threading.Thread | None = None
+
+    def get(self, timeout: float | None) -> bytes | None:
+        """The next frame's payload, or None after timeout seconds (to within 2 WAKE_S)."""
+        start = time.monotonic()
+        spin_until = start + SPIN_S
+        while True:
+            sample = self._sub.try_recv()
+            while sample is None and time.monotonic() < spin_until:
+                os.sched_yield()
+                sample = self._sub.try_recv()
+            if sample is None:
+                self._start_waker()
+                self._asleep_since = time.monotonic()
+                try:
+                    sample = self._sub.recv()
+                finally:
+                    self._asleep_since = None
+            if sample.kind != zenoh.SampleKind.DELETE:
+                return sample.payload.to_bytes()
+            if timeout is not None and time.monotonic() - start >= timeout:
+                return None
+
+    def drain(self) -> list[bytes]:
+        """The payloads that arrived since the last call, oldest first."""
+        out = []
+        while (sample := self._sub.try_recv()) is not None:
+            if sample.kind != zenoh.SampleKind.DELETE:
+                out.append(sample.payload.to_bytes())
+        return out
+
+    def _start_waker(self) -> None:
+        """Start the waking thread, the first time get() sleeps (a FrameInbox only drained never needs it)."""
+        if self._waker is None:
+            self._waker = threading.Thread(target=self._wake_sleeper, name="frame inbox waker", daemon=True)
+            self._waker.start()
+
+    def _wake_sleeper(self) -> None:
+        while True:
+            time.sleep(WAKE_S)
+            since = self._asleep_since
+            if since is not None and time.monotonic() - since >= WAKE_S:
+                try:
+                    self._wake.delete()
+                except zenoh.ZError:  # the session was closed
+                    return
 
 
 def publisher(session: zenoh.Session, key_expr: str) -> Callable[[bytes], None]:

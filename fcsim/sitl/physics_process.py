@@ -31,7 +31,7 @@ from firmware_py import wire
 from firmware_py.airframe import AirframeError, load_airframe
 from firmware_py.frames import ActuatorFrame
 from firmware_py.service import FrameGate, serve
-from firmware_py.transport import Inbox, LatestPublisher, PortInUse, instance_session, key, publisher
+from firmware_py.transport import FrameInbox, Inbox, LatestPublisher, PortInUse, instance_session, key, publisher
 
 RESEND_S = 0.02
 PEER_TIMEOUT_S = 1.0
@@ -73,7 +73,7 @@ class PhysicsProcess:
         self.world.record = bool(args.scenario or args.log_out)
         self.session = instance_session(args.instance, "physics", lockstep=args.mode == "lockstep")
         self.put_sensors = publisher(self.session, key(args.instance, "sensors"))
-        self.actuators = Inbox(self.session, key(args.instance, "actuators"))
+        self.actuators = FrameInbox(self.session, key(args.instance, "actuators"))
         self.faults = Inbox(self.session, key(args.instance, "faults"))
         self.events = Inbox(self.session, key(args.instance, "events"))
         self.truth = LatestPublisher(self.session, key(args.instance, "truth"))

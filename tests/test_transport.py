@@ -1,0 +1,91 @@
+"""FrameInbox, the inbox a lockstep loop waits on: frames from a peer session over loopback, timeouts, the waking
+DELETEs that never leave the session and are never taken for frames.
+
+Zenoh sessions use instance 45 only (ports 7897, 7898).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+
+import pytest
+from test_sitl import instances  # noqa: F401 (a fixture)
+
+from firmware_py import transport
+from firmware_py.transport import FrameInbox, Inbox, key, open_session, publisher, zenoh_port
+
+INSTANCE = 45
+
+
+@pytest.fixture
+def linked(instances):  # noqa: F811 (the fixture)
+    """(sender, receiver): two peer sessions on loopback, the receiver connected to the sender."""
+    n = instances(INSTANCE)
+    sender = open_session([f"tcp/127.0.0.1:{zenoh_port(n, 'physics')}"], [])
+    receiver = open_session([f"tcp/127.0.0.1:{zenoh_port(n, 'fc')}"], [f"tcp/127.0.0.1:{zenoh_port(n, 'physics')}"])
+    yield sender, receiver
+    receiver.close()
+    sender.close()
+
+
+def _routed(linked, topic: str) -> tuple[Callable[[bytes], None], FrameInbox]:
+    """(put on the sender, FrameInbox on the receiver) for a key, once probes show the subscription has reached the
+    sender (the probes are then forgotten)."""
+    sender, receiver = linked
+    inbox, put = FrameInbox(receiver, topic), publisher(sender, topic)
+    deadline = time.monotonic() + 10.0
+    while time.monotonic() < deadline:
+        put(b"probe")
+        if inbox.get(timeout=0.05) == b"probe":
+            time.sleep(0.05)
+            inbox.drain()
+            return put, inbox
+    raise AssertionError("the subscription never reached the sender")
+
+
+def test_frames_arrive_in_order_and_a_late_one_wakes_a_sleeping_get(linked):
+    put, inbox = _routed(linked, key(INSTANCE, "sensors"))
+    for i in range(5):
+        put(bytes([i]) * 8)
+    assert [inbox.get(timeout=1.0) for _ in range(5)] == [bytes([i]) * 8 for i in range(5)]
+    # A frame that comes long after the spin: get() was asleep in the channel and the frame woke it.
+    began = time.monotonic()
+    threading.Timer(0.1, put, args=(b"late frame",)).start()
+    assert inbox.get(timeout=2.0) == b"late frame"
+    assert time.monotonic() - began >= 0.09
+
+
+def test_get_times_out_and_the_waking_deletes_stay_in_the_session(linked):
+    sender, receiver = linked
+    topic = key(INSTANCE, "actuators")
+    inbox = FrameInbox(receiver, topic)
+    watcher = Inbox(sender, topic)  # sees whatever leaves the receiver's session on this key
+    timeouts = []
+    for timeout in (0.02, 0.1):
+        began = time.monotonic()
+        assert inbox.get(timeout=timeout) is None
+        timeouts.append(time.monotonic() - began)
+    assert timeouts[0] >= 0.02 and timeouts[1] >= 0.1
+    assert timeouts[0] < 0.02 + 3 * transport.WAKE_S + 0.05 and timeouts[1] < 0.1 + 3 * transport.WAKE_S + 0.05
+    time.sleep(0.1)
+    assert watcher.drain() == [], "a waking DELETE went to the peer"
+    assert inbox.drain() == [], "a waking DELETE was taken for a frame"
+
+
+def test_an_empty_payload_from_a_peer_is_a_frame_for_the_gate_to_reject(linked):
+    """Only this session's own DELETEs wake; a peer's empty put reaches the loop, whose frame gate logs it."""
+    put, inbox = _routed(linked, key(INSTANCE, "sensors"))
+    put(b"")
+    assert inbox.get(timeout=1.0) == b""
+
+
+def test_drain_keeps_the_newest_frames_when_the_ring_is_full(linked):
+    put, inbox = _routed(linked, key(INSTANCE, "sensors"))
+    count = transport.FRAME_RING + 10
+    for i in range(count):
+        put(i.to_bytes(2, "little"))
+    time.sleep(0.5)  # all have arrived
+    got = inbox.drain()
+    assert [int.from_bytes(p, "little") for p in got] == list(range(count - transport.FRAME_RING, count))
