@@ -48,10 +48,6 @@ class WireError(ValueError):
     """A payload that is not a valid frame of the expected kind (the message says why)."""
 
 
-# SENSORS and TRUTH: t, position 3, velocity 3, quaternion 4, rate 3, specific force 3, speeds 4
-_STATE = struct.Struct("<d20d")
-_ACTUATORS = struct.Struct("<d4d3d3d??BB")  # t, thrust 4, n_body 3, n_bar 3, armed, flying, mode, configuration
-_ACTUATOR_DOUBLES = 11
 _FAULT = struct.Struct("<Bd?")  # rotor, effectiveness, annunciated
 _EVENT = struct.Struct("<dH")  # t, text length (then the text)
 _F8 = np.dtype("<f8")
@@ -99,14 +95,40 @@ def encode_end(seq: int) -> bytes:
     return _header(Kind.END, seq)
 
 
-_TIME = struct.Struct("<d")
+# The fixed-size frames a lockstep tick exchanges are read and written whole: their first 8 header bytes are
+# compared at once, and only a payload that fails the comparison goes through _body, for the reason.
+_SEQ_TIME = struct.Struct("<Qd")  # header seq, then the body's t
+_STATE_FRAME = struct.Struct("<Q21d")  # from byte 8: seq, t and the 20 readings
+_ACTUATOR_FRAME = struct.Struct("<Qd4d3d3d??BB")  # from byte 8: seq and the ACTUATORS body
+_FLAGS = struct.Struct("<??BB")  # armed, flying, mode, configuration
+READINGS_SIZE = 20  # doubles of a SENSORS or TRUTH body after t
+
+
+def _prefix(kind: Kind) -> bytes:
+    """The first 8 bytes of every header of this kind: magic, version, kind."""
+    return _HEADER.pack(MAGIC, VERSION, int(kind), 0)[:8]
+
+
+_PREFIXES = {k: _prefix(k) for k in Kind}
+
+
+def _f8_bytes(values: np.ndarray) -> bytes:
+    return np.asarray(values, dtype=_F8).tobytes()
+
+
+def encode_readings(kind: Kind, seq: int, time_s: float, readings: np.ndarray) -> bytes:
+    """A SENSORS or TRUTH payload from the (READINGS_SIZE,) array of its body after t, laid out as the frame's
+    fields: position, velocity, attitude, angular rate, specific force, rotor speeds (the simulator's readings)."""
+    if kind not in (Kind.SENSORS, Kind.TRUTH) or np.shape(readings) != (READINGS_SIZE,):
+        raise ValueError(f"{kind.name} readings of shape {np.shape(readings)}, expected ({READINGS_SIZE},)")
+    return b"".join((_PREFIXES[kind], _SEQ_TIME.pack(seq, time_s), _f8_bytes(readings)))
 
 
 def _encode_state(kind: Kind, frame: SensorFrame | TruthFrame) -> bytes:
     """A SENSORS or TRUTH payload: the two frame types have the same fields in the same order."""
-    arrays = np.concatenate((frame.position_m, frame.velocity_m_s, frame.attitude, frame.angular_rate_rad_s,
-                             frame.specific_force_m_s2, frame.rotor_speed_rad_s))
-    return _header(kind, frame.seq) + _TIME.pack(frame.time_s) + arrays.astype("<f8").tobytes()
+    readings = np.concatenate((frame.position_m, frame.velocity_m_s, frame.attitude, frame.angular_rate_rad_s,
+                               frame.specific_force_m_s2, frame.rotor_speed_rad_s))
+    return encode_readings(kind, frame.seq, frame.time_s, readings)
 
 
 def encode_sensors(frame: SensorFrame) -> bytes:
@@ -124,45 +146,47 @@ def _doubles(payload: bytes, count: int) -> np.ndarray:
     return np.frombuffer(payload, dtype=_F8, count=count, offset=_HEADER.size).copy()
 
 
-def _finite(payload: bytes, layout: struct.Struct, first: int, count: int) -> bool:
-    """Whether doubles first .. first + count - 1 of the body are all finite (their sum is: a float sum is quicker
-    than numpy's for a few values)."""
-    return math.isfinite(sum(layout.unpack_from(payload, _HEADER.size)[first : first + count]))
+def _check_fixed(payload: bytes, kind: Kind, frame: struct.Struct) -> None:
+    """Raise WireError with the reason unless the payload is a whole frame of this fixed-size kind."""
+    if len(payload) != 8 + frame.size or not payload.startswith(_PREFIXES[kind]):
+        _body(payload, kind, 8 + frame.size - _HEADER.size)  # raises: the header or the size is wrong
+        raise WireError(f"{kind.name}: not a {kind.name} frame")  # (not reached)
 
 
-def _decode_state(payload: bytes, kind: Kind) -> tuple[int, np.ndarray]:
-    """(seq, the body's 21 doubles) of a SENSORS or TRUTH payload; non-finite values are rejected."""
-    seq, _ = _body(payload, kind, _STATE.size)
-    if not _finite(payload, _STATE, 0, 21):
+def _decode_state(payload: bytes, kind: Kind) -> tuple[int, float, np.ndarray]:
+    """(seq, t, the body's 21 doubles) of a SENSORS or TRUTH payload; non-finite values are rejected (their sum is
+    not finite: a float sum is quicker than numpy's for a few values)."""
+    _check_fixed(payload, kind, _STATE_FRAME)
+    fields = _STATE_FRAME.unpack_from(payload, 8)
+    if not math.isfinite(sum(fields[1:])):
         raise WireError(f"{kind.name}: non-finite values")
-    return seq, _doubles(payload, 21)
+    return fields[0], fields[1], _doubles(payload, 21)
 
 
 def decode_sensors(payload: bytes) -> SensorFrame:
-    seq, v = _decode_state(payload, Kind.SENSORS)
-    return SensorFrame(seq, float(v[0]), v[1:4], v[4:7], v[7:11], v[11:14], v[14:17], v[17:21])
+    seq, t, v = _decode_state(payload, Kind.SENSORS)
+    return SensorFrame(seq, t, v[1:4], v[4:7], v[7:11], v[11:14], v[14:17], v[17:21])
 
 
 def decode_truth(payload: bytes) -> TruthFrame:
-    seq, v = _decode_state(payload, Kind.TRUTH)
-    return TruthFrame(seq, float(v[0]), v[1:4], v[4:7], v[7:11], v[11:14], v[14:17], v[17:21])
+    seq, t, v = _decode_state(payload, Kind.TRUTH)
+    return TruthFrame(seq, t, v[1:4], v[4:7], v[7:11], v[11:14], v[14:17], v[17:21])
 
 
 def encode_actuators(frame: ActuatorFrame, time_s: float) -> bytes:
-    doubles = np.concatenate(((time_s,), frame.thrust_cmd_n, frame.n_body, frame.n_bar)).astype("<f8")
-    flags = bytes((bool(frame.armed), bool(frame.flying), frame.mode, frame.configuration))
-    return _header(Kind.ACTUATORS, frame.seq) + doubles.tobytes() + flags
+    return b"".join((_PREFIXES[Kind.ACTUATORS], _SEQ_TIME.pack(frame.seq, time_s), _f8_bytes(frame.thrust_cmd_n),
+                     _f8_bytes(frame.n_body), _f8_bytes(frame.n_bar),
+                     _FLAGS.pack(bool(frame.armed), bool(frame.flying), frame.mode, frame.configuration)))
 
 
 def decode_actuators(payload: bytes) -> tuple[ActuatorFrame, float]:
     """(frame, sim time of the sensor frame it answers). Non-finite thrust commands are rejected."""
-    seq, body = _body(payload, Kind.ACTUATORS, _ACTUATORS.size)
-    if not _finite(payload, _ACTUATORS, 1, 4):
+    _check_fixed(payload, Kind.ACTUATORS, _ACTUATOR_FRAME)
+    seq, t, f1, f2, f3, f4, *_, armed, flying, mode, configuration = _ACTUATOR_FRAME.unpack_from(payload, 8)
+    if not math.isfinite(f1 + f2 + f3 + f4):
         raise WireError("ACTUATORS: non-finite thrust command")
-    v = _doubles(payload, _ACTUATOR_DOUBLES)
-    armed, flying, mode, configuration = body[8 * _ACTUATOR_DOUBLES :]
-    frame = ActuatorFrame(seq, v[1:5], bool(armed), bool(flying), mode, configuration, v[5:8], v[8:11])
-    return frame, float(v[0])
+    v = _doubles(payload, 11)
+    return ActuatorFrame(seq, v[1:5], armed, flying, mode, configuration, v[5:8], v[8:11]), t
 
 
 def encode_fault(cmd: FaultCommand, seq: int = 0) -> bytes:

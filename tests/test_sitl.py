@@ -515,6 +515,30 @@ def test_wire_sensors_round_trip():
         assert np.array_equal(getattr(back, name), getattr(frame, name)), name
 
 
+def test_wire_sensors_from_the_simulators_readings_are_the_sensor_frames_bytes():
+    """The physics process encodes its readings array directly: the same bytes as the SensorFrame of the same
+    draws, so the flight controller decodes the same frame (the array's layout is the wire's)."""
+    from fcsim.physics.environment import TYPICAL_NOISE
+    from fcsim.physics.simulator import Simulator
+    from firmware_py.airframe import load_airframe
+
+    airframe = load_airframe("mueller2014")
+    by_frame, by_readings = (Simulator(airframe, seed=3, noise=TYPICAL_NOISE) for _ in range(2))
+    for sim in (by_frame, by_readings):
+        sim.place_in_hover((0.5, -0.2, 2.0))
+        sim.advance(np.array([2.0, 2.1, 1.9, 2.0]), 0.01)
+    for k in range(3):  # each call draws the next noise in both
+        frame_bytes = wire.encode_sensors(by_frame.sensor_frame(k))
+        assert wire.encode_readings(wire.Kind.SENSORS, k, by_readings.time_s, by_readings.sensor_readings()) \
+            == frame_bytes
+    assert wire.encode_readings(wire.Kind.TRUTH, 9, by_frame.time_s, by_frame.truth_readings()) \
+        == wire.encode_truth(by_frame.truth_frame(9))
+    with pytest.raises(ValueError, match=r"shape \(19,\)"):
+        wire.encode_readings(wire.Kind.SENSORS, 0, 0.0, np.zeros(19))
+    with pytest.raises(ValueError, match="ACTUATORS readings"):
+        wire.encode_readings(wire.Kind.ACTUATORS, 0, 0.0, np.zeros(20))
+
+
 def test_wire_actuators_round_trip():
     frame = _actuator_frame(seq=2**40)
     back, t = wire.decode_actuators(wire.encode_actuators(frame, 12.5))

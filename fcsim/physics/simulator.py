@@ -34,6 +34,12 @@ _NO_DRAWS = np.zeros(15)
 _NO_SIGMA = np.zeros(5)
 
 
+def _fields(readings: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Views of a readings array (dyn.READINGS): position, velocity, attitude, rate, specific force, speeds."""
+    p, v, q, w, f, s = dyn.READINGS
+    return readings[p], readings[v], readings[q], readings[w], readings[f], readings[s]
+
+
 class Simulator:
     """A quadrotor in the world. State layout: see fcsim.physics.dynamics."""
 
@@ -147,25 +153,32 @@ class Simulator:
         """Thrust each rotor produces now, after propeller effectiveness (N)."""
         return self.state[13:17] * self.effectiveness
 
-    def _readings(self, draws: np.ndarray, sigma: np.ndarray) -> tuple[np.ndarray, ...]:
-        """dyn.sensor_readings of the current state: (position, velocity, attitude, rate, specific force, rotor
-        speeds), views of one new array; draws (15,) standard normals scaled by sigma (5,), both zero for the
-        truth."""
-        r = dyn.sensor_readings(self.state, self.effectiveness, self.params, self._wind, draws, sigma)
-        p, v, q, w, f, s = dyn.READINGS
-        return r[p], r[v], r[q], r[w], r[f], r[s]
+    def _readings(self, draws: np.ndarray, sigma: np.ndarray) -> np.ndarray:
+        """dyn.sensor_readings of the current state, one new array laid out as dyn.READINGS; draws (15,) standard
+        normals scaled by sigma (5,), both zero for the truth."""
+        return dyn.sensor_readings(self.state, self.effectiveness, self.params, self._wind, draws, sigma)
+
+    def sensor_readings(self) -> np.ndarray:
+        """Noisy measurements of the current state in one new (dyn.READINGS_SIZE,) array laid out as
+        dyn.READINGS: the order of a SensorFrame's fields, and of a SENSORS frame's body after t on the wire.
+        Draws the next noise, as sensor_frame does."""
+        return self._readings(self._sensor_draws.next() if self._noisy else _NO_DRAWS, self._sigma)
+
+    def truth_readings(self) -> np.ndarray:
+        """The current state without sensor noise, laid out as sensor_readings. Draws no random numbers and
+        changes nothing, so calling it does not alter a seeded run."""
+        return self._readings(_NO_DRAWS, _NO_SIGMA)
 
     def specific_force_body(self) -> np.ndarray:
         """Accelerometer truth: (acceleration + g e3) in body axes (m/s^2), contact and drag included."""
-        return self._readings(_NO_DRAWS, _NO_SIGMA)[4]
+        return self.truth_readings()[dyn.READINGS[4]]
 
     def sensor_frame(self, seq: int) -> SensorFrame:
         """Noisy measurements of the current state (the flight controller's only view of it)."""
-        draws = self._sensor_draws.next() if self._noisy else _NO_DRAWS
-        return SensorFrame(seq, self.time_s, *self._readings(draws, self._sigma))
+        return SensorFrame(seq, self.time_s, *_fields(self.sensor_readings()))
 
     def truth_frame(self, seq: int) -> TruthFrame:
         """The current state without sensor noise (the sensor frame's readings with zero noise): position,
         velocity (world), unit attitude quaternion, body rates, specific force (body), rotor speeds.
         Draws no random numbers and changes nothing, so calling it does not alter a seeded run."""
-        return TruthFrame(seq, self.time_s, *self._readings(_NO_DRAWS, _NO_SIGMA))
+        return TruthFrame(seq, self.time_s, *_fields(self.truth_readings()))

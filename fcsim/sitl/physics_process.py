@@ -92,11 +92,17 @@ class PhysicsProcess:
             self.world.sim.set_effectiveness(cmd.rotor, cmd.effectiveness)
             self.world.log.add_event(t, f"fault: rotor {cmd.rotor} effectiveness {cmd.effectiveness:g}")
 
+    def _sensors(self, k: int) -> bytes:
+        """The SENSORS payload of tick k: the simulator's noisy readings now (draws the tick's noise)."""
+        sim = self.world.sim
+        return wire.encode_readings(wire.Kind.SENSORS, k, sim.time_s, sim.sensor_readings())
+
     def _publish_truth(self, k: int) -> None:
         """On every TRUTH_EVERY-th tick, hand the true state of tick k to the truth publisher (returns at once),
         while anyone subscribes to it (the flight controller does when it serves MAVLink)."""
         if k % TRUTH_EVERY == 0 and self.truth.wanted:
-            self.truth.put(wire.encode_truth(self.world.sim.truth_frame(k)))
+            sim = self.world.sim
+            self.truth.put(wire.encode_readings(wire.Kind.TRUTH, k, sim.time_s, sim.truth_readings()))
 
     def _collect_events(self) -> None:
         for payload in self.events.drain():
@@ -134,7 +140,7 @@ class PhysicsProcess:
             t = k * CONTROL_PERIOD_S
             self.world.before_tick(t)
             self._apply_external_faults(t)
-            sensors = wire.encode_sensors(self.world.sim.sensor_frame(k))
+            sensors = self._sensors(k)
             sent = time.perf_counter()
             self.put_sensors(sensors)
             self._publish_truth(k)
@@ -160,7 +166,7 @@ class PhysicsProcess:
         period = CONTROL_PERIOD_S
         # Handshake as in lockstep for tick 0, so the wall clock starts once the flight controller answers.
         self.world.before_tick(0.0)
-        sensors = wire.encode_sensors(self.world.sim.sensor_frame(0))
+        sensors = self._sensors(0)
         self.put_sensors(sensors)
         self._publish_truth(0)
         first = self._await_actuators(0, sensors)
@@ -182,7 +188,7 @@ class PhysicsProcess:
                 break
             self.world.before_tick(t)
             self._apply_external_faults(t)
-            self.put_sensors(wire.encode_sensors(self.world.sim.sensor_frame(k)))
+            self.put_sensors(self._sensors(k))
             self._publish_truth(k)
             # Let the flight controller answer within this period, then integrate it with the newest command.
             delay = start + (k + 1) * period - REALTIME_MARGIN_S - time.monotonic()
