@@ -29,6 +29,10 @@ class FlightMode(Enum):
     MISSION = "flying the mission"
     RETURN = "returning to launch"
 
+    # Members are singletons compared by identity: hash them so too, in C. Enum's own __hash__ is Python code,
+    # and the per-tick `flying` and `code` look a mode up three times a tick.
+    __hash__ = object.__hash__
+
     @property
     def code(self) -> int:
         """Stable small integer for wire frames and logs."""

@@ -77,6 +77,7 @@ class FlightController:
         self.attitude = AttitudeController(airframe, s.attitude)
         self.mixer = Mixer(airframe)
         self.reduced = None  # the ReducedAttitudeController of the active failure configuration
+        self._scheduled: tuple[object, object] = (None, None)  # (operating point, position gains) last scheduled
         self.time_s = 0.0
         self.yaw_setpoint = 0.0
         self.last_position = np.zeros(3)
@@ -262,11 +263,17 @@ class FlightController:
         return self.mixer.mix(total, torque, rate[2])
 
     def _schedule_position_loop(self, spin_rate: float) -> None:
-        """Keep the position loop slower than the reduced-attitude loop at the current spin rate."""
+        """Keep the position loop slower than the reduced-attitude loop at the current spin rate. The frequency
+        follows the nearest operating point of the schedule: nothing to do while that point and the position
+        loop's gains are the ones of the last tick."""
+        point = self.reduced.flight.nearest(spin_rate)
+        if point is self._scheduled[0] and self.position.gains is self._scheduled[1]:
+            return
         ceiling = self.settings.failure_position.natural_frequency_rad_s
         w_n = round(self.reduced.outer_loop_frequency(spin_rate, ceiling), 2)
         if w_n != self.position.gains.natural_frequency_rad_s:
             self.position.set_gains(replace(self.settings.failure_position, natural_frequency_rad_s=w_n))
+        self._scheduled = (point, self.position.gains)
 
     def _reconfigure(self) -> None:
         config = self.supervisor.configuration

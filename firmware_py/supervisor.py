@@ -63,10 +63,15 @@ class Supervisor:
     configuration: Configuration = Configuration.NOMINAL
     phase: Phase = Phase.NOMINAL
     events: list[SupervisorEvent] = field(default_factory=list)
+    _failed: tuple[tuple[float, ...], frozenset[int]] = field(default=((), frozenset()), repr=False, compare=False)
 
     @property
     def failed(self) -> frozenset[int]:
-        return frozenset(i + 1 for i, lam in enumerate(self.effectiveness) if lam <= 0.0)
+        """Rotors (1-based) whose effectiveness is 0: looked up per tick, built again only after a change."""
+        key = tuple(self.effectiveness)
+        if key != self._failed[0]:
+            self._failed = (key, frozenset(i + 1 for i, lam in enumerate(key) if lam <= 0.0))
+        return self._failed[1]
 
     def report_failure(self, rotors: frozenset[int], time_s: float) -> bool:
         """A rotor loss is known (annunciated, or detected). Returns True if the configuration changed."""

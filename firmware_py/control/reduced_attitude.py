@@ -217,6 +217,18 @@ def _actuate(f_nom, u, T, pair_a, pair_b, opposite, lo, hi, x, z, integrated, dt
     return cmd, saturated
 
 
+@njit(cache=True)
+def _lqi_step(R, rate, force_world, previous, has_previous, max_tilt_rad, max_step_rad, min_axis_z, s_bar,
+              thrust_bar, f_est, running, z, K_neg, T, pair_a, pair_b, opposite, lo, hi, integrated, dt, lag):
+    """One LQI tick in one compiled call: _observe, u = K_neg x, _actuate. Returns (n world, n body, u, rotor
+    commands, saturated); z and f_est advance in place as in _actuate."""
+    n_world, x, n_b, f_nom = _observe(R, rate, force_world, previous, has_previous, max_tilt_rad, max_step_rad,
+                                      min_axis_z, s_bar, thrust_bar, f_est, running, z)
+    u = K_neg @ x
+    cmd, saturated = _actuate(f_nom, u, T, pair_a, pair_b, opposite, lo, hi, x, z, integrated, dt, f_est, lag)
+    return n_world, n_b, u, cmd, saturated
+
+
 # Gain schedules depend only on the airframe, the failure, the period and the tuning: designed once per
 # process (as an autopilot would at boot) and shared; the MPC solvers' warm starts are reset for each user.
 _SCHEDULES: dict[tuple, tuple[Family, Family]] = {}
@@ -396,14 +408,19 @@ class ReducedAttitudeController:
         spin = abs(float(rate[2]))
         point = family.nearest(spin)
         has_previous = self._n_cmd is not None  # without one, any array stands in (numba types it, never reads it)
-        self._n_cmd, x, self.n_body, f_nom = _observe(
-            R, rate, force_world, self._n_cmd if has_previous else force_world, has_previous, t.max_tilt_rad,
-            t.max_tilt_rate_rad_s * self.dt, t.min_axis_z, point.s_bar, point.thrust_bar, self.f_est,
-            family.running, self.z)
+        previous = self._n_cmd if has_previous else force_world
         opposite = self._opposite if len(family.running) == 3 else -1
         if self.kind == "lqi":
-            self.u = point.K_neg @ x
-        elif self._tick % t.mpc_period_ticks == 0:
+            self._n_cmd, self.n_body, self.u, cmd, self.saturated = _lqi_step(
+                R, rate, force_world, previous, has_previous, t.max_tilt_rad, t.max_tilt_rate_rad_s * self.dt,
+                t.min_axis_z, point.s_bar, point.thrust_bar, self.f_est, family.running, self.z, point.K_neg,
+                family.T, self._pair[0], self._pair[1], opposite, a.thrust_min_n, a.thrust_max_n,
+                family.integrated_array, self.dt, self.lag)
+            return cmd
+        self._n_cmd, x, self.n_body, f_nom = _observe(
+            R, rate, force_world, previous, has_previous, t.max_tilt_rad, t.max_tilt_rate_rad_s * self.dt,
+            t.min_axis_z, point.s_bar, point.thrust_bar, self.f_est, family.running, self.z)
+        if self._tick % t.mpc_period_ticks == 0:
             lower, upper = self._input_bounds(f_nom, opposite, family.T.shape[1])
             self.u = family.nearest_mpc(spin).mpc.solve(x, lower, upper)
         cmd, self.saturated = _actuate(f_nom, self.u, family.T, self._pair[0], self._pair[1], opposite,
