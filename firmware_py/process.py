@@ -186,6 +186,8 @@ class FlightControllerProcess:
         self.put_event(wire.encode_event(time_s, text))
 
     def _publish_events(self) -> None:
+        if not self.fc.events:
+            return
         for when, text in self.fc.events:
             self._event(when, text)
         self.fc.events.clear()
@@ -200,7 +202,7 @@ class FlightControllerProcess:
                 self.fc.report_failure({cmd.rotor})
 
     def _decode(self, payload: bytes) -> SensorFrame | None:
-        if wire.kind_of(payload) is wire.Kind.END:
+        if wire.is_end(payload):
             self.physics_ended = True
             log("the physics process ended the run")
             return None

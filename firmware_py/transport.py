@@ -129,14 +129,18 @@ SPIN_S = 0.0005
 # A get() asleep in zenoh's channel is woken this often (s) to look at its timeout and let signal handlers run.
 WAKE_S = 0.005
 FRAME_RING = 64  # frames a FrameInbox keeps unread; a newer one pushes the oldest out
+_DELETE = zenoh.SampleKind.DELETE
 
 
 class FrameInbox:
     """The frames of the one key a lockstep loop waits on each tick (sensors, actuators), taken by the loop's own
-    thread from zenoh's ring channel: no Python callback thread between zenoh and the loop. `get(timeout)` spins
-    (yielding the core) for SPIN_S, then sleeps in the channel. A sleeping get() is woken every WAKE_S by a DELETE
-    on the key that a helper thread publishes to this session only; DELETE samples are never frames.
-    In real time the loop takes what arrived with `drain`; the ring keeps the newest FRAME_RING frames.
+    thread from zenoh's ring channel: no Python callback thread between zenoh and the loop.
+
+    `get(timeout)` spins (yielding the core) for SPIN_S, then sleeps in the channel. It spins only while frames
+    come within SPIN_S (lockstep faster than real time): a loop whose frames come later sleeps at once. A
+    sleeping get() is woken every WAKE_S by a DELETE on the key that a helper thread publishes to this session
+    only; DELETE samples are never frames. In real time the loop takes what arrived with `drain`; the ring keeps
+    the newest FRAME_RING frames.
     """
 
     def __init__(self, session: zenoh.Session, key_expr: str) -> None:
@@ -144,11 +148,12 @@ class FrameInbox:
         self._wake = session.declare_publisher(key_expr, allowed_destination=zenoh.Locality.SESSION_LOCAL)
         self._asleep_since: float | None = None  # time.monotonic() when get() went to sleep in the channel
         self._waker: threading.Thread | None = None
+        self._spin = True  # the last frame came within SPIN_S: spin for the next one (else sleep at once)
 
     def get(self, timeout: float | None) -> bytes | None:
         """The next frame's payload, or None after timeout seconds (to within 2 WAKE_S)."""
         start = time.monotonic()
-        spin_until = start + SPIN_S
+        spin_until = start + SPIN_S if self._spin else start
         while True:
             sample = self._sub.try_recv()
             while sample is None and time.monotonic() < spin_until:
@@ -161,16 +166,18 @@ class FrameInbox:
                     sample = self._sub.recv()
                 finally:
                     self._asleep_since = None
-            if sample.kind != zenoh.SampleKind.DELETE:
+            if sample.kind != _DELETE:
+                self._spin = time.monotonic() - start < SPIN_S
                 return sample.payload.to_bytes()
             if timeout is not None and time.monotonic() - start >= timeout:
+                self._spin = False
                 return None
 
     def drain(self) -> list[bytes]:
         """The payloads that arrived since the last call, oldest first."""
         out = []
         while (sample := self._sub.try_recv()) is not None:
-            if sample.kind != zenoh.SampleKind.DELETE:
+            if sample.kind != _DELETE:
                 out.append(sample.payload.to_bytes())
         return out
 

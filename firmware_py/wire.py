@@ -91,6 +91,11 @@ def kind_of(payload: bytes) -> Kind | None:
     return _KINDS.get(kind) if magic == MAGIC and version == VERSION else None
 
 
+def is_end(payload: bytes) -> bool:
+    """Whether a payload is an END frame (the same answer as kind_of(payload) is Kind.END, sooner)."""
+    return len(payload) >= _HEADER.size and payload.startswith(_PREFIXES[Kind.END])
+
+
 def encode_end(seq: int) -> bytes:
     return _header(Kind.END, seq)
 
@@ -119,9 +124,10 @@ def _f8_bytes(values: np.ndarray) -> bytes:
 def encode_readings(kind: Kind, seq: int, time_s: float, readings: np.ndarray) -> bytes:
     """A SENSORS or TRUTH payload from the (READINGS_SIZE,) array of its body after t, laid out as the frame's
     fields: position, velocity, attitude, angular rate, specific force, rotor speeds (the simulator's readings)."""
-    if kind not in (Kind.SENSORS, Kind.TRUTH) or np.shape(readings) != (READINGS_SIZE,):
-        raise ValueError(f"{kind.name} readings of shape {np.shape(readings)}, expected ({READINGS_SIZE},)")
-    return b"".join((_PREFIXES[kind], _SEQ_TIME.pack(seq, time_s), _f8_bytes(readings)))
+    values = np.asarray(readings, dtype=_F8)
+    if values.shape != (READINGS_SIZE,) or kind not in (Kind.SENSORS, Kind.TRUTH):
+        raise ValueError(f"{kind.name} readings of shape {values.shape}, expected ({READINGS_SIZE},)")
+    return b"".join((_PREFIXES[kind], _SEQ_TIME.pack(seq, time_s), values.tobytes()))
 
 
 def _encode_state(kind: Kind, frame: SensorFrame | TruthFrame) -> bytes:
