@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import gc
 import json
 import os
 import signal
@@ -43,7 +42,7 @@ from firmware_py.mavlink.mission_nav import nav_items
 from firmware_py.mavlink.params import ParamStore
 from firmware_py.mavlink.relay import Channel, ControlBridge, RelayClosed
 from firmware_py.script import CommandScript, ScriptError
-from firmware_py.service import FrameGate, serve
+from firmware_py.service import FrameGate, serve, settle_memory
 from firmware_py.transport import FrameInbox, Inbox, PortInUse, instance_session, key, publisher
 
 PHYSICS_TIMEOUT_S = 0.1
@@ -89,7 +88,7 @@ class FlightControllerProcess:
         except BaseException:
             self._stop_endpoint()
             raise
-        gc.freeze()  # what exists now is never collected: no long collector pauses in the loop
+        settle_memory()
         self.stop = False
         self.gate = FrameGate(log)
         self.duplicates = 0

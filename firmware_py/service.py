@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import faulthandler
+import gc
 import os
 import resource
 import signal
@@ -40,6 +41,20 @@ class ServiceProcess(Protocol):
     def run_realtime(self) -> int: ...
 
     def finish(self) -> None: ...
+
+
+# The cyclic collector looks at the young objects every this many container allocations (CPython's default: 700,
+# a collection every few ticks here). Reference counting frees a tick's objects as it goes, so a collection finds
+# almost nothing; what it costs is mostly its fixed overhead.
+YOUNG_COLLECTION_EVERY = 50_000
+
+
+def settle_memory() -> None:
+    """At the end of start-up: freeze what exists (never collected: no long collector pauses in the loop) and
+    collect the young generation every YOUNG_COLLECTION_EVERY allocations instead of every 700."""
+    gc.freeze()
+    _, older, oldest = gc.get_threshold()
+    gc.set_threshold(YOUNG_COLLECTION_EVERY, older, oldest)
 
 
 REALTIME_PRIORITY = 10  # SCHED_FIFO priority of a real-time loop's thread (1..99; low: the kernel's come first)

@@ -16,7 +16,6 @@ waits for a receiver (a slow one misses frames) and draws no random numbers: loc
 from __future__ import annotations
 
 import argparse
-import gc
 import math
 import sys
 import time
@@ -30,7 +29,7 @@ from fcsim.sitl.pacing import Pacer, parse_speed
 from firmware_py import wire
 from firmware_py.airframe import AirframeError, load_airframe
 from firmware_py.frames import ActuatorFrame
-from firmware_py.service import FrameGate, serve
+from firmware_py.service import FrameGate, serve, settle_memory
 from firmware_py.transport import FrameInbox, Inbox, LatestPublisher, PortInUse, instance_session, key, publisher
 
 RESEND_S = 0.02
@@ -68,7 +67,7 @@ class PhysicsProcess:
         self.scenario = SCENARIOS[args.scenario] if args.scenario else service_scenario()
         _warm_up(airframe)
         self.world = ScenarioWorld(self.scenario, airframe, args.seed, args.controller)
-        gc.freeze()  # what exists after start-up is never collected: no long collector pauses in the loop
+        settle_memory()
         # The service runs until stopped: keep no flight log unless one was asked for.
         self.world.record = bool(args.scenario or args.log_out)
         self.session = instance_session(args.instance, "physics", lockstep=args.mode == "lockstep")
