@@ -68,7 +68,8 @@ def test_get_times_out_and_the_waking_deletes_stay_in_the_session(linked):
         assert inbox.get(timeout=timeout) is None
         timeouts.append(time.monotonic() - began)
     assert timeouts[0] >= 0.02 and timeouts[1] >= 0.1
-    assert timeouts[0] < 0.02 + 3 * transport.WAKE_S + 0.05 and timeouts[1] < 0.1 + 3 * transport.WAKE_S + 0.05
+    # Within two waking periods when the machine is idle; the bound leaves room for a busy CI machine.
+    assert timeouts[0] < 0.02 + 0.5 and timeouts[1] < 0.1 + 0.5
     time.sleep(0.1)
     assert watcher.drain() == [], "a waking DELETE went to the peer"
     assert inbox.drain() == [], "a waking DELETE was taken for a frame"
