@@ -28,7 +28,7 @@ from firmware_py.control.attitude import (
     yaw_of,
 )
 from firmware_py.control.hover import HoverError
-from firmware_py.control.position import PositionController, PositionGains, thrust_vector
+from firmware_py.control.position import PositionController, PositionGains
 from firmware_py.control.reduced_attitude import build_reduced_attitude_controller
 from firmware_py.failure_detector import FailureDetector
 from firmware_py.frames import ActuatorFrame, SensorFrame
@@ -211,8 +211,7 @@ class FlightController:
         attitude_target = cmdr.attitude_target
         if attitude_target is None:
             self.position.limit_speed(cmdr.speed_limit_m_s())
-            accel = self.position.update(pos, vel, cmdr.target, self.dt, velocity_ff=cmdr.velocity_ff)
-            force = thrust_vector(accel, self.airframe.mass_kg)
+            force = self.position.force(pos, vel, cmdr.target, self.dt, self.airframe.mass_kg, cmdr.velocity_ff)
             yaw = self.yaw_setpoint
         else:  # the position loop rests (its integrator kept) while an attitude target is flown
             force, yaw = self._attitude_target_force(attitude_target)

@@ -98,19 +98,12 @@ class PositionController:
     def reset(self) -> None:
         self.integral[:] = 0.0
 
-    def update(
-        self,
-        position: np.ndarray,
-        velocity: np.ndarray,
-        target: np.ndarray,
-        dt: float,
-        velocity_ff: np.ndarray | None = None,
-        integrate: bool = True,
-    ) -> np.ndarray:
-        """Desired acceleration (m/s^2, world) toward target (m), with velocity (m/s) and a velocity feed-forward."""
+    def force(self, position: np.ndarray, velocity: np.ndarray, target: np.ndarray, dt: float, mass_kg: float,
+              velocity_ff: np.ndarray | None = None) -> np.ndarray:
+        """Force (N, world) the rotors must produce on average, m (a + g e3), for the desired acceleration a
+        (m/s^2, world) toward target (m), with velocity (m/s) and a velocity feed-forward; the integral advances."""
         vff = _ZERO3 if velocity_ff is None else velocity_ff
-        return _acceleration(position, velocity, target, vff, self.integral, dt, integrate, self.kp, self.kv,
-                             self._packed)
+        return _force(position, velocity, target, vff, self.integral, dt, self.kp, self.kv, self._packed, mass_kg)
 
 
 @njit(cache=True)
@@ -119,3 +112,9 @@ def thrust_vector(accel_world: np.ndarray, mass_kg: float) -> np.ndarray:
     f = accel_world * mass_kg
     f[2] += mass_kg * GRAVITY
     return f
+
+
+@njit(cache=True)
+def _force(pos, vel, target, vff, integral, dt, kp, kv, p, mass_kg):
+    """thrust_vector of _acceleration (integrating), in one compiled call."""
+    return thrust_vector(_acceleration(pos, vel, target, vff, integral, dt, True, kp, kv, p), mass_kg)

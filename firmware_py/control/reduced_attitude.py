@@ -219,14 +219,14 @@ def _actuate(f_nom, u, T, pair_a, pair_b, opposite, lo, hi, x, z, integrated, dt
 
 @njit(cache=True)
 def _lqi_step(R, rate, force_world, previous, has_previous, max_tilt_rad, max_step_rad, min_axis_z, s_bar,
-              thrust_bar, f_est, running, z, K_neg, T, pair_a, pair_b, opposite, lo, hi, integrated, dt, lag):
-    """One LQI tick in one compiled call: _observe, u = K_neg x, _actuate. Returns (n world, n body, u, rotor
-    commands, saturated); z and f_est advance in place as in _actuate."""
+              thrust_bar, f_est, running, z, K_neg, u, T, pair_a, pair_b, opposite, lo, hi, integrated, dt, lag):
+    """One LQI tick in one compiled call: _observe, u = K_neg x, _actuate. Returns (n world, n body, rotor
+    commands, saturated); u (written), z and f_est (advanced as in _actuate) change in place."""
     n_world, x, n_b, f_nom = _observe(R, rate, force_world, previous, has_previous, max_tilt_rad, max_step_rad,
                                       min_axis_z, s_bar, thrust_bar, f_est, running, z)
-    u = K_neg @ x
+    u[:] = K_neg @ x
     cmd, saturated = _actuate(f_nom, u, T, pair_a, pair_b, opposite, lo, hi, x, z, integrated, dt, f_est, lag)
-    return n_world, n_b, u, cmd, saturated
+    return n_world, n_b, cmd, saturated
 
 
 # Gain schedules depend only on the airframe, the failure, the period and the tuning: designed once per
@@ -411,10 +411,10 @@ class ReducedAttitudeController:
         previous = self._n_cmd if has_previous else force_world
         opposite = self._opposite if len(family.running) == 3 else -1
         if self.kind == "lqi":
-            self._n_cmd, self.n_body, self.u, cmd, self.saturated = _lqi_step(
+            self._n_cmd, self.n_body, cmd, self.saturated = _lqi_step(
                 R, rate, force_world, previous, has_previous, t.max_tilt_rad, t.max_tilt_rate_rad_s * self.dt,
                 t.min_axis_z, point.s_bar, point.thrust_bar, self.f_est, family.running, self.z, point.K_neg,
-                family.T, self._pair[0], self._pair[1], opposite, a.thrust_min_n, a.thrust_max_n,
+                self.u, family.T, self._pair[0], self._pair[1], opposite, a.thrust_min_n, a.thrust_max_n,
                 family.integrated_array, self.dt, self.lag)
             return cmd
         self._n_cmd, x, self.n_body, f_nom = _observe(
