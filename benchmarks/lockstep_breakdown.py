@@ -6,11 +6,11 @@ Each process stamps its sensor and actuator frames on the way (time.perf_counter
 two processes share): the physics when its put of sensors k starts and returns, the flight controller when its
 loop has the frame (FrameInbox.get returns) and when its put of actuators k starts and returns, and the physics
 when its loop has the answer. The stamps are taken by wrappers around firmware_py.transport.FrameInbox and
-publisher, installed at interpreter start through a sitecustomize module in a
-temporary directory (PYTHONPATH); the processes' own code is unchanged. Stages are matched by time (the latest
-stamp before, the first after), over the ticks after the first 200. The loop's own time (perf_counter) and its
-thread's CPU time (time.thread_time_ns) are both given for the two compute stages: equal figures mean the code
-ran, not waited. Stamping adds about 1 us a stamp. This is a measurement, not a test.
+publisher, installed at interpreter start through a sitecustomize module in a temporary directory (PYTHONPATH);
+the processes' own code is unchanged. Stages are matched by time (the latest stamp before, the first after),
+over the ticks after the first 200. The loop's own time (perf_counter) and its thread's CPU time
+(time.thread_time_ns) are both given for the two compute stages: equal figures mean the code ran, not waited.
+Stamping adds about 1 us a stamp. This is a measurement, not a test.
 """
 
 from __future__ import annotations

@@ -153,10 +153,10 @@ def _doubles(payload: bytes, count: int) -> np.ndarray:
 
 
 def _check_fixed(payload: bytes, kind: Kind, frame: struct.Struct) -> None:
-    """Raise WireError with the reason unless the payload is a whole frame of this fixed-size kind."""
+    """Raise WireError with the reason unless the payload is a whole frame of this fixed-size kind: the quick
+    comparison passes a good frame; _body names what is wrong with any other (a payload _body accepts is good)."""
     if len(payload) != 8 + frame.size or not payload.startswith(_PREFIXES[kind]):
-        _body(payload, kind, 8 + frame.size - _HEADER.size)  # raises: the header or the size is wrong
-        raise WireError(f"{kind.name}: not a {kind.name} frame")  # (not reached)
+        _body(payload, kind, 8 + frame.size - _HEADER.size)
 
 
 def _decode_state(payload: bytes, kind: Kind) -> tuple[int, float, np.ndarray]:
