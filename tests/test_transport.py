@@ -1,11 +1,16 @@
 """FrameInbox, the inbox a lockstep loop waits on: frames from a peer session over loopback, timeouts, the waking
-DELETEs that never leave the session and are never taken for frames.
+DELETEs that never leave the session and are never taken for frames; the Unix socket the two processes of an
+instance connect through.
 
 Zenoh sessions use instance 45 only (ports 7897, 7898).
 """
 
 from __future__ import annotations
 
+import os
+import signal
+import subprocess
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -14,7 +19,16 @@ import pytest
 from test_sitl import instances  # noqa: F401 (a fixture)
 
 from firmware_py import transport
-from firmware_py.transport import FrameInbox, Inbox, key, open_session, publisher, zenoh_port
+from firmware_py.transport import (
+    FrameInbox,
+    Inbox,
+    instance_session,
+    key,
+    open_session,
+    publisher,
+    unix_endpoint,
+    zenoh_port,
+)
 
 INSTANCE = 45
 
@@ -90,3 +104,23 @@ def test_drain_keeps_the_newest_frames_when_the_ring_is_full(linked):
     time.sleep(0.5)  # all have arrived
     got = inbox.drain()
     assert [int.from_bytes(p, "little") for p in got] == list(range(count - transport.FRAME_RING, count))
+
+
+def test_an_instance_connects_over_its_unix_socket_even_one_a_killed_process_left_behind(instances):  # noqa: F811
+    n = instances(INSTANCE)
+    endpoint = unix_endpoint(zenoh_port(n, "physics"))
+    killed = subprocess.run([sys.executable, "-c", "import os, signal\n"
+                             "from firmware_py.transport import open_session\n"
+                             f"session = open_session([{endpoint!r}], [])\n"
+                             "os.kill(os.getpid(), signal.SIGKILL)"], timeout=60)
+    assert killed.returncode == -signal.SIGKILL
+    assert os.path.exists(endpoint.removeprefix("unixsock-stream/")), "the killed session left no socket file"
+    physics = open_session([endpoint], [])  # no TCP listener: the flight controller can only come over the socket
+    fc = instance_session(n, "fc", lockstep=False)
+    try:
+        put, inbox = _routed((fc, physics), key(n, "actuators"))
+        put(b"answer")
+        assert inbox.get(timeout=1.0) == b"answer"
+    finally:
+        fc.close()
+        physics.close()
