@@ -116,30 +116,35 @@ def stages(physics: dict[str, np.ndarray], fc: dict[str, np.ndarray]) -> dict[st
 
 
 def in_process(scenario: str, controller: str) -> dict[str, float]:
-    """CPU time (us) per tick of FlightController.step and of the rest of the tick when the same scenario is flown
-    in-process (fcsim.runner.run_scenario, after one untimed warm-up flight), for comparison."""
+    """CPU time (us) per tick of the flight controller (FlightController.answer and after_answer) and of the rest
+    of the tick when the same scenario is flown in-process (fcsim.runner.run_scenario, after one untimed warm-up
+    flight), for comparison."""
     import time
 
     from fcsim.runner import run_scenario
     from firmware_py.flight_controller import FlightController
 
-    step, spent = FlightController.step, [0]
+    methods, spent = {name: getattr(FlightController, name) for name in ("answer", "after_answer")}, [0]
 
-    def timed(self, frame):
-        began = time.thread_time_ns()
-        try:
-            return step(self, frame)
-        finally:
-            spent[0] += time.thread_time_ns() - began
+    def timed(method):
+        def call(self, *args):
+            began = time.thread_time_ns()
+            try:
+                return method(self, *args)
+            finally:
+                spent[0] += time.thread_time_ns() - began
+        return call
 
     run_scenario(scenario, controller=controller)
-    FlightController.step = timed
+    for name, method in methods.items():
+        setattr(FlightController, name, timed(method))
     try:
         began = time.thread_time_ns()
         result = run_scenario(scenario, controller=controller)
         total = time.thread_time_ns() - began
     finally:
-        FlightController.step = step
+        for name, method in methods.items():
+            setattr(FlightController, name, method)
     ticks = len(result.log)
     return {"fc_step_us": spent[0] / ticks / 1e3, "rest_us": (total - spent[0]) / ticks / 1e3}
 
@@ -192,7 +197,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{name:52s} {s['median']:8.1f} {s['p90']:8.1f} {s['mean']:8.1f}")
     cmp = summary["in_process_cpu_us_per_tick"]
     print(
-        f"in-process, CPU per tick (mean): FlightController.step {cmp['fc_step_us']:.1f} us, "
+        f"in-process, CPU per tick (mean): the flight controller's tick {cmp['fc_step_us']:.1f} us, "
         f"the rest of the tick {cmp['rest_us']:.1f} us"
     )
     return 0

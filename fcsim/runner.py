@@ -156,7 +156,8 @@ def run_scenario(
         t = k * CONTROL_PERIOD_S
         world.before_tick(t)
         script.apply_due(fc, t)
-        act = fc.step(world.sim.sensor_frame(k))
+        act = fc.answer(world.sim.sensor_frame(k))
+        # The events of the last tick's follow-up and of this answer, as the SITL physics collects them with it.
         for when, text in fc.events:
             world.log.add_event(when, text)
         fc.events.clear()
@@ -164,6 +165,7 @@ def run_scenario(
             progress(k / ticks)
         if world.after_tick(t, act, last=k == ticks):
             break
+        fc.after_answer()
     if progress is not None:
         progress(1.0)
     return RunResult(scenario.name, airframe.name, controller, seed, world.log, list(world.sim.touchdowns),

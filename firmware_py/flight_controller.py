@@ -5,6 +5,8 @@ Cascade per tick (default 500 Hz): commander (mode, setpoint) -> position loop (
   failure: reduced-attitude control (LQI or MPC)     (relaxed hover, yaw given up), after a spin-up phase
 An offboard attitude target (commander.attitude_target) replaces the position loop: the desired force is its
 thrust along its body z axis, and the nominal controller flies its heading.
+A tick is answer(sensor) -> actuator frame, then after_answer(): the failure detector's judgement of the tick,
+which a loop does after sending the command (a rotor found lost changes the controllers from the next tick on).
 The same object is driven by the in-process runner, the SITL process and (later) the MAVLink endpoint.
 It sees only sensor frames and commands, never the simulator's state.
 """
@@ -87,6 +89,8 @@ class FlightController:
         self.n_bar = np.array([0.0, 0.0, 1.0])
         self.events: list[tuple[float, str]] = []
         self.detector = FailureDetector(airframe, self.dt) if s.detect_failures else None
+        self._judged: SensorFrame | None = None  # the last answer's sensor frame, for after_answer's detector
+        self._scheduled_rate: float | None = None  # the last answer's spin rate (rad/s), for its schedule
 
     def prepare(self) -> None:
         """Design the reduced-attitude controllers of every survivable failure now (boot time), so a failure in
@@ -190,9 +194,19 @@ class FlightController:
 
     # --- the loop -----------------------------------------------------------------------------------------
     def step(self, sensor: SensorFrame) -> ActuatorFrame:
+        """One whole tick: answer(sensor), then after_answer()."""
+        act = self.answer(sensor)
+        self.after_answer()
+        return act
+
+    def answer(self, sensor: SensorFrame) -> ActuatorFrame:
+        """The actuator frame for a sensor frame: all the work its command needs. A loop sends it, then calls
+        after_answer() before the next answer (a lockstep loop while the physics integrates)."""
         self.time_s = sensor.time_s
         pos, vel = sensor.position_m, sensor.velocity_m_s
         self.last_position = pos
+        self._judged = None
+        self._scheduled_rate = None
         cmdr = self.commander
         cmdr.stop_rotors_at_touchdown = self.supervisor.configuration is not Configuration.NOMINAL
         cmdr.update(sensor.time_s, self.dt, pos, vel)
@@ -205,8 +219,7 @@ class FlightController:
             self.position.reset()
             return self._output(sensor.seq, np.full(4, self.airframe.thrust_min_n), armed=True)
 
-        if self.detector is not None:
-            self._detect(sensor)
+        self._judged = sensor
         R = quat_to_matrix(sensor.attitude)
         attitude_target = cmdr.attitude_target
         if attitude_target is None:
@@ -223,10 +236,25 @@ class FlightController:
         else:
             self.supervisor.update_spin(sensor.angular_rate_rad_s[2], sensor.time_s)
             self._drain_messages()
-            self._schedule_position_loop(abs(float(sensor.angular_rate_rad_s[2])))
+            self._scheduled_rate = abs(float(sensor.angular_rate_rad_s[2]))
             thrust = self.reduced.step(R, sensor.angular_rate_rad_s, force, self.supervisor.phase)
             self.n_body = self.reduced.n_body
         return self._output(sensor.seq, thrust, armed=True)
+
+    def after_answer(self) -> None:
+        """The last answer's follow-up, which its command does not wait for: the position loop's schedule for the
+        spin rate of that tick (it sets the next tick's gains), then the failure detector's judgement of that
+        tick's IMU (a rotor found lost reconfigures the controllers from the next tick on; events go to
+        `events` as ever) and the command it predicts the rotors from."""
+        if self._scheduled_rate is not None:
+            self._schedule_position_loop(self._scheduled_rate)
+            self._scheduled_rate = None
+        if self.detector is None:
+            return
+        if self._judged is not None:
+            self._detect(self._judged)
+            self._judged = None
+        self.detector.command(self.last_command)
 
     def _detect(self, sensor: SensorFrame) -> None:
         s, sup = self.settings, self.supervisor
@@ -304,7 +332,5 @@ class FlightController:
 
     def _output(self, seq: int, thrust: np.ndarray, armed: bool) -> ActuatorFrame:
         self.last_command = thrust
-        if self.detector is not None:
-            self.detector.command(thrust)
         return ActuatorFrame(seq, thrust, armed, self.commander.flying, self.commander.mode.code,
                              int(self.supervisor.configuration), self.n_body, self.n_bar)

@@ -4,9 +4,11 @@
                                   [--mode lockstep|realtime] [--no-mavlink] [--params FILE] ...
 
 Lockstep: each sensor frame is answered with one actuator frame; a repeated frame (the physics re-requesting)
-gets the same answer again without stepping, so a lost reply never advances time twice. The flight logic runs
-on the sensor frames' sim time. If no sensor frame arrives for PHYSICS_TIMEOUT_S of wall-clock time the loss of
-the physics process is reported (stderr and an event), and again when it comes back.
+gets the same answer again without stepping, so a lost reply never advances time twice. The controller's
+follow-up of a tick (FlightController.after_answer: failure detection) runs after its answer is sent, while the
+physics integrates. The flight logic runs on the sensor frames' sim time. If no sensor frame arrives for
+PHYSICS_TIMEOUT_S of wall-clock time the loss of the physics process is reported (stderr and an event), and again
+when it comes back.
 Real time: a fixed-rate loop on the monotonic clock steps on the newest sensor frame and counts deadline
 overruns and loop-period jitter; the figures are printed as one JSON line ("fc stats: ...") at exit.
 MAVLink (on unless --no-mavlink): the endpoint runs in a process of its own (firmware_py.mavlink.server), started
@@ -215,7 +217,7 @@ class FlightControllerProcess:
                 self.autopilot.service()
             except RelayClosed:
                 self._endpoint_lost()
-        act = self.fc.step(frame)
+        act = self.fc.answer(frame)  # the caller sends it, then calls fc.after_answer()
         if self.autopilot is not None and self.bridge is not None:
             truth = self._newest_truth() if self.bridge.wants_state(frame.time_s) else None
             self.autopilot.publish(frame, act, truth)
@@ -272,6 +274,7 @@ class FlightControllerProcess:
             last_seq = frame.seq
             self.put_actuators(answer)
             self.work_times.append(time.perf_counter() - began)
+            self.fc.after_answer()  # while the physics integrates
         if self.work_times:
             work = np.array(self.work_times) * 1e3
             self.stats = {"answer_ms_median": float(np.median(work)), "answer_ms_p99": float(np.percentile(work, 99))}
@@ -303,6 +306,7 @@ class FlightControllerProcess:
                 last_wall, last_t = now, frame.time_s
                 self._found_physics(frame.time_s)
                 self.put_actuators(self._step(frame))
+                self.fc.after_answer()
                 if first:  # statistics count from the first answered frame (start-up is not a deadline miss)
                     ticks = overruns = 0
                     periods.clear()
