@@ -91,18 +91,31 @@ def instance_session(instance: int, role: str, lockstep: bool) -> zenoh.Session:
     own = zenoh_port(instance, role)
     peer = zenoh_port(instance, "fc" if role == "physics" else "physics")
     check_port_free(own)
-    return open_session([f"tcp/127.0.0.1:{own}", unix_endpoint(own)], [unix_endpoint(peer)])
+    own_socket, peer_socket = unix_endpoint(own), unix_endpoint(peer)
+    if own_socket is None or peer_socket is None:  # no directory for sockets here: loopback TCP alone
+        return open_session([f"tcp/127.0.0.1:{own}"], [f"tcp/127.0.0.1:{peer}"])
+    return open_session([f"tcp/127.0.0.1:{own}", own_socket], [peer_socket])
 
 
-def unix_endpoint(port: int) -> str:
+UNIX_PATH_MAX = 100  # bytes a socket path may have (the kernel's limit is 107), with room to spare
+
+
+def unix_endpoint(port: int) -> str | None:
     """The Unix-socket endpoint a process listens on beside its TCP port: the two processes of an instance connect
     through it, a hop cheaper than loopback TCP (paper-case1 in lockstep 9.7-10.5x -> 10.1-11.1x real time on the
     2-core virtual machine of 2026-12-18). In a directory of this user's own ($XDG_RUNTIME_DIR or the temporary
-    directory); zenoh takes over a socket file that a killed process left behind."""
+    directory); zenoh takes over a socket file that a killed process left behind. None where that directory
+    cannot be made or written (a read-only file system) or the path would be too long."""
     base = os.environ.get("XDG_RUNTIME_DIR") or tempfile.gettempdir()
     directory = os.path.join(base, f"fcsim-{os.getuid()}")
-    os.makedirs(directory, mode=0o700, exist_ok=True)
-    return f"unixsock-stream/{directory}/zenoh-{port}.sock"
+    path = os.path.join(directory, f"zenoh-{port}.sock")
+    if len(os.fsencode(path)) > UNIX_PATH_MAX:
+        return None
+    try:
+        os.makedirs(directory, mode=0o700, exist_ok=True)
+    except OSError:
+        return None
+    return f"unixsock-stream/{path}" if os.access(directory, os.W_OK | os.X_OK) else None
 
 
 class Inbox:

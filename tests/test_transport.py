@@ -116,11 +116,25 @@ def test_an_instance_connects_over_its_unix_socket_even_one_a_killed_process_lef
     assert killed.returncode == -signal.SIGKILL
     assert os.path.exists(endpoint.removeprefix("unixsock-stream/")), "the killed session left no socket file"
     physics = open_session([endpoint], [])  # no TCP listener: the flight controller can only come over the socket
-    fc = instance_session(n, "fc", lockstep=False)
+    _assert_linked(instance_session(n, "fc", lockstep=False), physics, key(n, "actuators"))
+
+
+def test_without_a_socket_directory_an_instance_connects_over_tcp(instances, tmp_path, monkeypatch):  # noqa: F811
+    n = instances(INSTANCE)
+    not_a_directory = tmp_path / "file"
+    not_a_directory.write_text("")
+    monkeypatch.setenv("XDG_RUNTIME_DIR", str(not_a_directory))
+    assert unix_endpoint(zenoh_port(n, "physics")) is None
+    physics = instance_session(n, "physics", lockstep=False)
+    _assert_linked(physics, instance_session(n, "fc", lockstep=False), key(n, "sensors"))
+
+
+def _assert_linked(sender, receiver, topic: str) -> None:
+    """A frame put on `topic` by the sender's session reaches the receiver's; both sessions are closed after."""
     try:
-        put, inbox = _routed((fc, physics), key(n, "actuators"))
-        put(b"answer")
-        assert inbox.get(timeout=1.0) == b"answer"
+        put, inbox = _routed((sender, receiver), topic)
+        put(b"frame")
+        assert inbox.get(timeout=1.0) == b"frame"
     finally:
-        fc.close()
-        physics.close()
+        receiver.close()
+        sender.close()
