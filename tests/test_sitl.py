@@ -10,7 +10,9 @@ from __future__ import annotations
 import json
 import math
 import os
+import pty
 import re
+import select
 import signal
 import struct
 import subprocess
@@ -341,6 +343,45 @@ def test_fcsim_sitl_stops_cleanly_on_ctrl_c_and_sigterm(instances, tmp_path, ins
     for role in ("physics", "fc"):
         assert f"tcp/127.0.0.1:{zenoh_port(n, role)}" in port_map
     assert key(n, "sensors") in port_map and f"sysid {n + 1}" in port_map
+
+
+def test_make_sitl_in_a_terminal_stops_on_ctrl_c_and_make_exits_0(instances):
+    """The quick start as typed: `make sitl` in a terminal, then Ctrl-C. The terminal signals its foreground
+    process group; make would die of a SIGINT (status 130), so the launcher takes the foreground for itself."""
+    n = instances(47)
+    pid, terminal = pty.fork()
+    if pid == 0:  # the child: a new session with the pseudo-terminal as its controlling terminal
+        os.environ["FCSIM_INSTANCE"] = str(n)
+        os.execvp("make", ["make", "-C", str(REPO), "--no-print-directory", "sitl"])
+    shown = bytearray()
+
+    def read(timeout: float) -> bool:
+        """Append what the terminal shows within timeout (s) to `shown`; False once it is closed."""
+        if select.select([terminal], [], [], timeout)[0]:
+            try:
+                shown.extend(os.read(terminal, 65536))
+            except OSError:  # EIO: every process on the terminal has ended
+                return False
+        return True
+
+    try:
+        wait_for(lambda: read(0.05) and b"Ctrl-C stops" in shown and len(instance_pids(n)) == 3, STARTUP_S,
+                 what=lambda: f"make sitl to come up:\n{shown.decode(errors='replace')}")
+        wait_exchanging(n)
+        os.write(terminal, b"\x03")  # Ctrl-C, as typed
+        deadline = time.monotonic() + 10.0
+        while read(0.05) and time.monotonic() < deadline and os.waitpid(pid, os.WNOHANG)[0] == 0:
+            pass
+        _, status = os.waitpid(pid, 0)
+    finally:
+        with suppress(ProcessLookupError, ChildProcessError):
+            os.kill(pid, signal.SIGKILL)
+            os.waitpid(pid, 0)
+        os.close(terminal)
+    output = shown.decode(errors="replace")
+    assert os.waitstatus_to_exitcode(status) == 0, output
+    assert "fcsim sitl: stopped" in output and "Traceback" not in output
+    wait_gone(n, 1.0)
 
 
 def test_fcsim_sitl_ctrl_c_while_starting_exits_0(instances, tmp_path):

@@ -99,10 +99,13 @@ def _interrupt(signum: int, _frame) -> None:
 def run(args: argparse.Namespace) -> int:
     # Ctrl-C (SIGINT to the whole foreground group: the children get it too) and SIGTERM stop the service
     # cleanly with status 0 at any point, also while the processes are still starting.
+    from fcsim.sitl.signals import terminal_foreground
+
     signal.signal(signal.SIGTERM, _interrupt)
     try:
-        _import_quietly()
-        return _serve(args)
+        with terminal_foreground():  # under `make sitl`, a Ctrl-C stops the service and make exits 0 with it
+            _import_quietly()
+            return _serve(args)
     except KeyboardInterrupt:
         print("fcsim sitl: stopped", file=sys.stderr)
         return 0

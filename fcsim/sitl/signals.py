@@ -1,8 +1,10 @@
-"""Holding Ctrl-C and SIGTERM back around code they must not interrupt (standard library only: cheap to import)."""
+"""Holding Ctrl-C and SIGTERM back around code they must not interrupt, and taking the terminal's Ctrl-C from a
+parent such as make (standard library only: cheap to import)."""
 
 from __future__ import annotations
 
 import contextlib
+import os
 import signal
 from collections.abc import Iterator
 
@@ -19,3 +21,40 @@ def stops_held() -> Iterator[None]:
         yield
     finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+@contextlib.contextmanager
+def terminal_foreground() -> Iterator[None]:
+    """For the block, lead a process group of its own in the foreground of the controlling terminal, when this
+    process runs there under another program (`make sitl`): a Ctrl-C then reaches this process and the children it
+    starts, and not make, which dies of it (exit status 130) even after the service stopped cleanly. The terminal
+    goes back to the group it came from at the end. Nothing changes without a terminal, in the background, or
+    when this process leads its group already (started by a shell, or in a container)."""
+    try:
+        tty = os.open("/dev/tty", os.O_RDWR | os.O_CLOEXEC)
+    except OSError:  # no controlling terminal
+        yield
+        return
+    try:
+        group = os.getpgrp()
+        if group == os.getpid() or os.tcgetpgrp(tty) != group:
+            yield
+            return
+        os.setpgid(0, 0)
+        _set_foreground(tty, os.getpid())
+        try:
+            yield
+        finally:
+            with contextlib.suppress(OSError):  # the parent's group has gone
+                _set_foreground(tty, group)
+    finally:
+        os.close(tty)
+
+
+def _set_foreground(tty: int, group: int) -> None:
+    """tcsetpgrp from what may be a background group, which the terminal would otherwise stop with SIGTTOU."""
+    old = signal.signal(signal.SIGTTOU, signal.SIG_IGN)
+    try:
+        os.tcsetpgrp(tty, group)
+    finally:
+        signal.signal(signal.SIGTTOU, old)
