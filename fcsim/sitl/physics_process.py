@@ -48,8 +48,9 @@ def log(msg: str) -> None:
 
 
 def _warm_up(airframe) -> None:
-    """Load the compiled physics once before the first frame, so tick 0 -> 1 takes no longer than any other
-    (on a fresh machine numba compiles here, and the flight controller would see a silent physics)."""
+    """Load the compiled physics, and a world tick's log row and state checks, once before the first frame, so
+    tick 0 -> 1 takes no longer than any other (on a fresh machine numba compiles here, and the flight controller
+    would report a silent physics)."""
     from fcsim.physics.environment import TYPICAL_NOISE
     from fcsim.physics.simulator import Simulator
 
@@ -57,6 +58,7 @@ def _warm_up(airframe) -> None:
     sim.place_in_hover((0.0, 0.0, 2.0))
     sim.sensor_frame(0)
     sim.advance(np.full(4, airframe.weight_n / 4), CONTROL_PERIOD_S)
+    ScenarioWorld(service_scenario(), airframe, 0, "lqi").after_tick(0.0, ActuatorFrame(0), last=False)
 
 
 class PhysicsProcess:
