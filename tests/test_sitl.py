@@ -345,9 +345,17 @@ def test_fcsim_sitl_stops_cleanly_on_ctrl_c_and_sigterm(instances, tmp_path, ins
     assert key(n, "sensors") in port_map and f"sysid {n + 1}" in port_map
 
 
+def _stopped(pid: int) -> bool:
+    """The process is stopped (state T in /proc/PID/stat), e.g. by a Ctrl-Z."""
+    with suppress(OSError), open(f"/proc/{pid}/stat") as f:
+        return f.read().rsplit(")", 1)[1].split()[0] == "T"
+    return False
+
+
 def test_make_sitl_in_a_terminal_stops_on_ctrl_c_and_make_exits_0(instances):
     """The quick start as typed: `make sitl` in a terminal, then Ctrl-C. The terminal signals its foreground
-    process group; make would die of a SIGINT (status 130), so the launcher takes the foreground for itself."""
+    process group; make would die of a SIGINT (status 130), so the launcher takes the foreground for itself (and
+    ignores Ctrl-Z, which would stop it alone and leave make waiting)."""
     n = instances(47)
     pid, terminal = pty.fork()
     if pid == 0:  # the child: a new session with the pseudo-terminal as its controlling terminal
@@ -368,6 +376,9 @@ def test_make_sitl_in_a_terminal_stops_on_ctrl_c_and_make_exits_0(instances):
         wait_for(lambda: read(0.05) and b"Ctrl-C stops" in shown and len(instance_pids(n)) == 3, STARTUP_S,
                  what=lambda: f"make sitl to come up:\n{shown.decode(errors='replace')}")
         wait_exchanging(n)
+        os.write(terminal, b"\x1a")  # Ctrl-Z: ignored (a stopped service would leave make waiting for ever)
+        time.sleep(0.3)
+        assert not [p for p in instance_pids(n) if _stopped(p)], "Ctrl-Z stopped the service under make"
         os.write(terminal, b"\x03")  # Ctrl-C, as typed
         deadline = time.monotonic() + 10.0
         while read(0.05) and time.monotonic() < deadline and os.waitpid(pid, os.WNOHANG)[0] == 0:

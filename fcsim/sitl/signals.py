@@ -28,8 +28,9 @@ def terminal_foreground() -> Iterator[None]:
     """For the block, lead a process group of its own in the foreground of the controlling terminal, when this
     process runs there under another program (`make sitl`): a Ctrl-C then reaches this process and the children it
     starts, and not make, which dies of it (exit status 130) even after the service stopped cleanly. The terminal
-    goes back to the group it came from at the end. Nothing changes without a terminal, in the background, or
-    when this process leads its group already (started by a shell, or in a container)."""
+    goes back to the group it came from at the end. Ctrl-Z is ignored meanwhile, by the children too: it would stop
+    this group alone, and make, and the shell with it, would wait for ever. Nothing changes without a terminal, in
+    the background, or when this process leads its group already (started by a shell, or in a container)."""
     try:
         tty = os.open("/dev/tty", os.O_RDWR | os.O_CLOEXEC)
     except OSError:  # no controlling terminal
@@ -42,9 +43,11 @@ def terminal_foreground() -> Iterator[None]:
             return
         os.setpgid(0, 0)
         _set_foreground(tty, os.getpid())
+        suspend = signal.signal(signal.SIGTSTP, signal.SIG_IGN)  # an ignored signal stays ignored across exec
         try:
             yield
         finally:
+            signal.signal(signal.SIGTSTP, suspend)
             with contextlib.suppress(OSError):  # the parent's group has gone
                 _set_foreground(tty, group)
     finally:
