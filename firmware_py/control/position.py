@@ -44,7 +44,7 @@ def sqrt_profile(error: float, gain: float, accel: float) -> float:
 
 
 @njit(cache=True)
-def _acceleration(pos, vel, target, vff, integral, dt, integrate, kp, kv, p):
+def _acceleration(pos, vel, target, vff, integral, dt, kp, kv, p):
     """Desired acceleration (m/s^2, world); updates `integral` in place. p: packed PositionGains limits."""
     a_h, a_up, a_down, frac, ki, i_lim, i_zone, v_max = p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7]
     ex, ey, ez = target[0] - pos[0], target[1] - pos[1], target[2] - pos[2]
@@ -56,11 +56,10 @@ def _acceleration(pos, vel, target, vff, integral, dt, integrate, kp, kv, p):
         v_cmd[1] = speed * ey / dist
     vert = (a_up if ez < 0 else a_down) * frac
     v_cmd[2] = max(-v_max, min(v_max, sqrt_profile(ez, kp, vert)))
-    if integrate:
-        err = (ex, ey, ez)
-        for i in range(3):
-            if abs(err[i]) < i_zone:
-                integral[i] = max(-i_lim, min(i_lim, integral[i] + ki * err[i] * dt))
+    err = (ex, ey, ez)
+    for i in range(3):
+        if abs(err[i]) < i_zone:
+            integral[i] = max(-i_lim, min(i_lim, integral[i] + ki * err[i] * dt))
     accel = np.empty(3)
     for i in range(3):
         accel[i] = kv * (v_cmd[i] + vff[i] - vel[i]) + integral[i]
@@ -116,5 +115,5 @@ def thrust_vector(accel_world: np.ndarray, mass_kg: float) -> np.ndarray:
 
 @njit(cache=True)
 def _force(pos, vel, target, vff, integral, dt, kp, kv, p, mass_kg):
-    """thrust_vector of _acceleration (integrating), in one compiled call."""
-    return thrust_vector(_acceleration(pos, vel, target, vff, integral, dt, True, kp, kv, p), mass_kg)
+    """thrust_vector of _acceleration, in one compiled call."""
+    return thrust_vector(_acceleration(pos, vel, target, vff, integral, dt, kp, kv, p), mass_kg)
