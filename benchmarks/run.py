@@ -38,10 +38,12 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 import argparse
 import datetime as _dt
 import json
+import math
 import platform
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -395,10 +397,15 @@ def print_table(meta: dict, lines: list[Line]) -> None:
                                                                     if failed else ""))
 
 
+def _steal_note(stats: dict) -> str:
+    """The CPU time the hypervisor took during a real-time run ("fc stats" host_steal_s), for its note: on these
+    virtual machines deadline overruns come in bursts, in the seconds with steal (RESULTS.md, 2026-12-20)."""
+    steal = stats.get("host_steal_s")
+    return "" if steal is None else f"; the hypervisor took {steal:.2f} s of CPU meanwhile"
+
+
 def bench_sitl(repeat: int, quick: bool) -> list[Line]:
     """The paper scenario through the two SITL processes in lockstep, and the real-time loop over 60 s."""
-    import subprocess
-
     from fcsim.sitl.launcher import run_in_processes
 
     lines: list[Line] = []
@@ -429,18 +436,26 @@ def bench_sitl(repeat: int, quick: bool) -> list[Line]:
     if stats_line is None:
         raise RuntimeError(f"real-time run printed no statistics:\n{proc.stderr[-2000:]}")
     stats = json.loads(stats_line.split(":", 1)[1])
-    lines.append(Line("sitl", "sitl: real time 500 Hz, deadline overruns", 100 * stats["overrun_fraction"], "%",
-                      REALTIME_OVERRUN_MAX_PCT, False, stats,
-                      note=f"{stats['overruns']} of {stats['ticks']} ticks ({scenario})"))
-    lines.append(Line("sitl", "sitl: real time 500 Hz, loop-period jitter p99", stats["period_jitter_p99_ms"],
-                      "ms", REALTIME_JITTER_P99_MAX_MS, False, stats,
-                      note=f"max {stats['period_jitter_max_ms']:.1f} ms"))
+    # Only a flight that ran the scenario to its end counts (one that ended early has few ticks to miss).
+    done = next((ln for ln in proc.stderr.splitlines() if ln.startswith("[physics] done:")), "no '[physics] done' line")
+    ran_out = proc.returncode == 0 and RunOutcome.COMPLETED.value in done
+    note = f"{stats['overruns']} of {stats['ticks']} ticks ({scenario}){_steal_note(stats)}"
+    if not ran_out:
+        kept = Path(tempfile.mkstemp(prefix="fcsim-bench-realtime-", suffix=".log")[1])
+        kept.write_text(proc.stderr)
+        note += f"; NOT COUNTED: exit status {proc.returncode}, {done.removeprefix('[physics] ')} (stderr: {kept})"
+        log(f"  sitl real time: the flight did not run to its end; its stderr is in {kept}")
+    lines.append(Line("sitl", "sitl: real time 500 Hz, deadline overruns",
+                      100 * stats["overrun_fraction"] if ran_out else math.nan, "%", REALTIME_OVERRUN_MAX_PCT, False,
+                      stats, note=note))
+    lines.append(Line("sitl", "sitl: real time 500 Hz, loop-period jitter p99",
+                      stats["period_jitter_p99_ms"] if ran_out else math.nan, "ms", REALTIME_JITTER_P99_MAX_MS, False,
+                      stats, note=f"max {stats['period_jitter_max_ms']:.1f} ms"))
     return lines
 
 
 def bench_flood(quick: bool) -> list[Line]:
     """A MAVLink flood during a real-time flight after a rotor failure (the MAVLink issue's acceptance 4)."""
-    import math
 
     from fcsim.testing import start_sitl
     from gcs_scripts.client import connect
@@ -467,7 +482,8 @@ def bench_flood(quick: bool) -> list[Line]:
         stats = json.loads(next(ln for ln in sitl.output().splitlines() if ln.startswith("fc stats:"))[9:])
     bad = stats["mavlink"].get("api_bad", 0)
     note = (f"{stats['overruns']} of {stats['ticks']} ticks; {sent['rate_per_s']:.0f} datagrams/s "
-            f"({sent['valid']} valid, {sent['garbage']} garbage); {bad} counted bad by the endpoint")
+            f"({sent['valid']} valid, {sent['garbage']} garbage); {bad} counted bad by the endpoint"
+            f"{_steal_note(stats)}")
     return [
         Line("flood", "flood: real time 500 Hz on 3 rotors, deadline overruns", 100 * stats["overrun_fraction"], "%",
              FLOOD_OVERRUN_MAX_PCT, False, {"sent": sent, "stats": stats}, note=note),

@@ -31,7 +31,7 @@ from firmware_py.control.attitude import (
 )
 from firmware_py.control.hover import HoverError
 from firmware_py.control.position import PositionController, PositionGains
-from firmware_py.control.reduced_attitude import build_reduced_attitude_controller
+from firmware_py.control.reduced_attitude import ReducedAttitudeController, build_reduced_attitude_controller
 from firmware_py.failure_detector import FailureDetector
 from firmware_py.frames import ActuatorFrame, SensorFrame
 from firmware_py.navigator import NavItem
@@ -79,6 +79,7 @@ class FlightController:
         self.attitude = AttitudeController(airframe, s.attitude)
         self.mixer = Mixer(airframe)
         self.reduced = None  # the ReducedAttitudeController of the active failure configuration
+        self._prepared: dict[frozenset[int], ReducedAttitudeController] = {}  # designed at boot, by prepare()
         self._scheduled: tuple[object, object] = (None, None)  # (operating point, position gains) last scheduled
         self.time_s = 0.0
         self.yaw_setpoint = 0.0
@@ -93,19 +94,29 @@ class FlightController:
         self._scheduled_rate: float | None = None  # the last answer's spin rate (rad/s), for its schedule
 
     def prepare(self) -> None:
-        """Design the reduced-attitude controllers of every survivable failure now (boot time), so a failure in
-        flight costs no design time: a real-time loop cannot stop for it. In-process runs may skip this."""
+        """Design the reduced-attitude controllers of every survivable failure now (boot time) and keep them, so a
+        failure in flight costs no design time (the relaxed hover and its linearisation took 2-3 ms, more than a
+        real-time tick has): a failure then resets its prepared controller. In-process runs may skip this."""
         self._warm_up_flight()
         for failed in ((1,), (2,), (3,), (4,), (1, 3), (2, 4)):
             try:
-                ctrl = build_reduced_attitude_controller(self.airframe, frozenset(failed), self.settings, self.dt,
-                                                         kind=self.settings.reduced_attitude)
+                ctrl = self._build_reduced(frozenset(failed))
             except HoverError:
                 continue
             # Run the compiled per-tick code once per phase, so the first tick after a failure loads nothing.
             hover_force = np.array([0.0, 0.0, self.airframe.weight_n])
             for phase in (Phase.SPIN_UP, Phase.REDUCED, Phase.REDUCED):
                 ctrl.step(np.eye(3), np.zeros(3), hover_force, phase)
+            self._prepared[frozenset(failed)] = ctrl
+
+    def _build_reduced(self, failed: frozenset[int]) -> ReducedAttitudeController:
+        """The reduced-attitude controller of a failure case, as just built (HoverError if it has none)."""
+        prepared = self._prepared.get(failed)
+        if prepared is not None:
+            prepared.reset()
+            return prepared
+        return build_reduced_attitude_controller(self.airframe, failed, self.settings, self.dt,
+                                                 kind=self.settings.reduced_attitude)
 
     def _warm_up_flight(self) -> None:
         """Fly a throwaway copy of this controller for a few ticks (take-off, hover, a rotor lost), so every
@@ -307,9 +318,7 @@ class FlightController:
         failed = self.supervisor.failed
         if config in (Configuration.ONE_ROTOR_LOST, Configuration.TWO_OPPOSING_LOST):
             try:
-                self.reduced = build_reduced_attitude_controller(
-                    self.airframe, failed, self.settings, self.dt, kind=self.settings.reduced_attitude
-                )
+                self.reduced = self._build_reduced(failed)
             except HoverError as exc:
                 self.supervisor.give_up(f"no relaxed hover for this airframe: {exc}", self.time_s)
                 self._drain_messages()

@@ -10,7 +10,8 @@ physics integrates. The flight logic runs on the sensor frames' sim time. If no 
 PHYSICS_TIMEOUT_S of wall-clock time the loss of the physics process is reported (stderr and an event), and again
 when it comes back.
 Real time: a fixed-rate loop on the monotonic clock steps on the newest sensor frame and counts deadline
-overruns and loop-period jitter; the figures are printed as one JSON line ("fc stats: ...") at exit.
+overruns and loop-period jitter; the figures are printed as one JSON line ("fc stats: ...") at exit, with the CPU
+time a hypervisor took from the machine meanwhile (host_steal_s: in a virtual machine, overruns come with it).
 MAVLink (on unless --no-mavlink): the endpoint runs in a process of its own (firmware_py.mavlink.server), started
 here and connected by a socket pair (firmware_py.mavlink.relay); the loop executes its requests between two
 ticks and sends it the vehicle state. If the endpoint process dies, this process reports it and exits with
@@ -44,7 +45,7 @@ from firmware_py.mavlink.mission_nav import nav_items
 from firmware_py.mavlink.params import ParamStore
 from firmware_py.mavlink.relay import Channel, ControlBridge, RelayClosed
 from firmware_py.script import CommandScript, ScriptError
-from firmware_py.service import FrameGate, serve, settle_memory
+from firmware_py.service import FrameGate, host_steal_s, serve, settle_memory
 from firmware_py.transport import FrameInbox, Inbox, PortInUse, instance_session, key, publisher
 
 PHYSICS_TIMEOUT_S = 0.1
@@ -290,6 +291,7 @@ class FlightControllerProcess:
         ticks = overruns = 0
         periods: list[float] = []
         prev = None
+        steal_at_start = host_steal_s()
         while not self.stop:
             now = time.monotonic()
             if prev is not None:
@@ -311,6 +313,7 @@ class FlightControllerProcess:
                     ticks = overruns = 0
                     periods.clear()
                     next_tick = time.monotonic()
+                    steal_at_start = host_steal_s()
             elif last_seq >= 0:
                 self._check_physics(last_wall, last_t)
             ticks += 1
@@ -323,12 +326,15 @@ class FlightControllerProcess:
                 if delay < -period:  # far behind: skip the missed ticks rather than bursting
                     next_tick = time.monotonic()
         jitter = np.abs(np.array(periods) - period) if periods else np.zeros(1)
+        steal_now = host_steal_s()
         self.stats = {
             "ticks": ticks,
             "overruns": overruns,
             "overrun_fraction": overruns / max(ticks, 1),
             "period_jitter_p99_ms": float(np.percentile(jitter, 99) * 1e3),
             "period_jitter_max_ms": float(jitter.max() * 1e3),
+            # CPU time the hypervisor took from this machine meanwhile (null where the kernel does not say)
+            "host_steal_s": None if steal_now is None or steal_at_start is None else steal_now - steal_at_start,
         }
         return self.exit_code
 

@@ -70,6 +70,18 @@ def real_time_priority() -> str:
     return f"loop thread at real-time priority (SCHED_FIFO {REALTIME_PRIORITY})"
 
 
+def host_steal_s() -> float | None:
+    """CPU time (s, all CPUs) the hypervisor has so far given to others while this virtual machine wanted it
+    ("steal" in /proc/stat), or None where the kernel does not say. On the 2-core virtual machines of
+    2026-12-20 a real-time loop's deadline overruns came in bursts, each in a second with steal."""
+    try:
+        with open("/proc/stat") as f:
+            fields = f.readline().split()
+        return int(fields[8]) / os.sysconf("SC_CLK_TCK") if fields[0] == "cpu" else None
+    except (OSError, IndexError, ValueError):
+        return None
+
+
 PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
 try:  # resolved at import, not in a forked child: between fork and exec a child only makes the call
     _LIBC: ctypes.CDLL | None = ctypes.CDLL(None, use_errno=True)

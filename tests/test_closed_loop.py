@@ -184,6 +184,19 @@ def test_same_seed_same_log_other_seed_other_log(flights) -> None:
     assert not np.array_equal(first.log.data, other.log.data)
 
 
+@pytest.mark.parametrize("controller", CONTROLLERS)
+def test_a_failure_resets_the_controller_prepared_for_it_and_flies_as_one_designed_then(flights, controller: str):
+    """prepare() designs every failure's controller at boot (the SITL process does), a failure then resets the
+    prepared one instead of designing in a real-time tick: the flight is bit-identical to one whose controller
+    was designed at the failure (prepare() has flown each a few ticks: the reset leaves nothing of them)."""
+    designed, _ = flights("hover-loss-4", controller)
+    seen: list[FlightController] = []
+    prepared = run_scenario("hover-loss-4", controller=controller,
+                            on_controller=lambda fc: (fc.prepare(), seen.append(fc)))
+    assert seen[0].reduced is seen[0]._prepared[frozenset({4})]
+    assert np.array_equal(prepared.log.data, designed.log.data)
+
+
 # --- 5. an uncontrollable loss ----------------------------------------------------------------------------
 
 

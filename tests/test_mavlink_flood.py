@@ -46,4 +46,5 @@ def test_a_flood_of_mavlink_does_not_disturb_a_real_time_flight_after_a_failure(
         sitl.stop()
         stats = json.loads(next(line for line in sitl.output().splitlines() if line.startswith("fc stats:"))[9:])
     assert stats["overrun_fraction"] <= 0.01, stats
+    assert stats["host_steal_s"] >= 0, stats  # what a hypervisor took meanwhile (these are virtual machines)
     assert stats["mavlink"]["api_bad"] > 10000 and stats["mavlink"]["api_valid"] > 10000, stats["mavlink"]

@@ -670,6 +670,19 @@ def test_service_processes_lock_their_memory_when_allowed():
         assert sentence.startswith("memory not locked") and locked_kb == 0, out
 
 
+def test_host_steal_is_the_kernels_steal_time_in_seconds():
+    """The real-time loop's statistics report the CPU time the hypervisor took (overruns come with it in a VM):
+    the eighth field of /proc/stat's cpu line, in clock ticks, as seconds that never decrease."""
+    from firmware_py.service import host_steal_s
+
+    before = host_steal_s()
+    with open("/proc/stat") as f:
+        fields = f.readline().split()
+    after = host_steal_s()
+    assert fields[0] == "cpu" and before is not None
+    assert before <= int(fields[8]) / os.sysconf("SC_CLK_TCK") <= after
+
+
 @pytest.mark.parametrize("before", [None, "", "(app: (worker_threads: 2))"])
 def test_lockstep_runtime_leaves_a_users_zenoh_runtime_alone(monkeypatch: pytest.MonkeyPatch, before: str | None):
     from firmware_py import transport

@@ -221,10 +221,11 @@ class PhysicsProcess:
                 "max": float(rtt.max()),
             }
         )
-        log(
-            f"lockstep round trip (sensors out -> actuators in): median {np.median(rtt):.3f} ms, "
-            f"p99 {np.percentile(rtt, 99):.3f} ms, max {rtt.max():.1f} ms"
-        )
+        if self.args.mode == "lockstep":  # real time measures no round trips
+            log(
+                f"lockstep round trip (sensors out -> actuators in): median {np.median(rtt):.3f} ms, "
+                f"p99 {np.percentile(rtt, 99):.3f} ms, max {rtt.max():.1f} ms"
+            )
         w.log.metadata.update(
             loop_wall_s=loop_s,
             outcome=w.outcome.name,

@@ -282,13 +282,19 @@ class ReducedAttitudeController:
             )
             _SCHEDULES[key] = (spin_up, flight)
         self.spin_up, self.flight = _SCHEDULES[key]
+        self.lag = math.exp(-dt / airframe.motor_time_constant_s)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the flight: integrators, motor-lag model, inputs, the slewed direction and the MPC solvers' warm
+        starts, as a controller just built (a flight controller prepares one per failure at boot and resets it
+        when that failure happens, instead of designing it in flight)."""
         for family in (self.spin_up, self.flight):
             for point in family.mpc_points:
                 point.mpc.reset()
         self.z = np.zeros(len(self.flight.integrated))
         self.f_est = np.zeros(4)  # the thrust each rotor is believed to produce (motor-lag model), N
-        self.lag = math.exp(-dt / airframe.motor_time_constant_s)
-        self.u = np.zeros(model.n_inputs)
+        self.u = np.zeros(self.model.n_inputs)
         self.n_body = np.array([0.0, 0.0, 1.0])
         self.saturated = False
         self._tick = 0
