@@ -327,6 +327,7 @@ class FlightControllerProcess:
                     next_tick = time.monotonic()
         jitter = np.abs(np.array(periods) - period) if periods else np.zeros(1)
         steal_now = host_steal_s()
+        steal = None if steal_now is None or steal_at_start is None else round(steal_now - steal_at_start, 3)
         self.stats = {
             "ticks": ticks,
             "overruns": overruns,
@@ -334,7 +335,7 @@ class FlightControllerProcess:
             "period_jitter_p99_ms": float(np.percentile(jitter, 99) * 1e3),
             "period_jitter_max_ms": float(jitter.max() * 1e3),
             # CPU time the hypervisor took from this machine meanwhile (null where the kernel does not say)
-            "host_steal_s": None if steal_now is None or steal_at_start is None else steal_now - steal_at_start,
+            "host_steal_s": steal,
         }
         return self.exit_code
 

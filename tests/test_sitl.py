@@ -339,6 +339,7 @@ def test_fcsim_sitl_stops_cleanly_on_ctrl_c_and_sigterm(instances, tmp_path, ins
     assert "Traceback" not in text(err)
     assert "fcsim sitl: stopped" in text(err)
     assert "sim time" in text(err) and physics_sim_time(err) > 0  # it was flying in lockstep when stopped
+    assert "[physics] done: stopped (SIGTERM or SIGINT); sim time" in text(err)  # not "ran to its end"
     port_map = text(out)
     for role in ("physics", "fc"):
         assert f"tcp/127.0.0.1:{zenoh_port(n, role)}" in port_map

@@ -82,6 +82,7 @@ class PhysicsProcess:
         self.resends = 0
         self.stop = False
         self._started: float | None = None
+        self._ended = False  # the run came to its end (the scenario's, or an outcome such as a crash)
         self.round_trips: list[float] = []  # wall time from publishing sensors k to receiving actuators k (s)
 
     # --- shared per tick ---------------------------------------------------------------------------------
@@ -157,6 +158,7 @@ class PhysicsProcess:
                 return EXIT_PEER_LOST
             self._collect_events()
             if self.world.after_tick(t, act, last=k >= ticks):
+                self._ended = True
                 break
             k += 1
             pacer.wait_until(k * CONTROL_PERIOD_S)
@@ -181,11 +183,13 @@ class PhysicsProcess:
         duration = self.scenario.duration_s
         last_heard = start
         if self.world.after_tick(0.0, latest, last=False):
+            self._ended = True
             return 0
         k = 1
         while not self.stop:
             t = k * period
             if t > duration:
+                self._ended = True
                 break
             self.world.before_tick(t)
             self._apply_external_faults(t)
@@ -204,6 +208,7 @@ class PhysicsProcess:
                 return EXIT_PEER_LOST
             self._collect_events()
             if self.world.after_tick(t, latest, last=False):
+                self._ended = True
                 break
             k += 1
         return 0
@@ -237,8 +242,10 @@ class PhysicsProcess:
         )
         if self.args.log_out:
             w.log.save(Path(self.args.log_out))
+        # A run stopped by a signal did not run to its end, whatever the outcome so far says.
+        ended = w.outcome.value if self._ended or not self.stop else "stopped (SIGTERM or SIGINT)"
         log(
-            f"done: {w.outcome.value}; sim time {w.sim.time_s:.3f} s in {loop_s:.2f} s wall "
+            f"done: {ended}; sim time {w.sim.time_s:.3f} s in {loop_s:.2f} s wall "
             f"({w.sim.time_s / loop_s:.1f}x real time); {self.resends} re-requests, "
             f"{self.gate.rejected} rejected frames"
         )
