@@ -100,7 +100,7 @@ class FlightController:
         self._warm_up_flight()
         for failed in ((1,), (2,), (3,), (4,), (1, 3), (2, 4)):
             try:
-                ctrl = self._build_reduced(frozenset(failed))
+                ctrl = self._reduced_controller(frozenset(failed))
             except HoverError:
                 continue
             # Run the compiled per-tick code once per phase, so the first tick after a failure loads nothing.
@@ -109,8 +109,9 @@ class FlightController:
                 ctrl.step(np.eye(3), np.zeros(3), hover_force, phase)
             self._prepared[frozenset(failed)] = ctrl
 
-    def _build_reduced(self, failed: frozenset[int]) -> ReducedAttitudeController:
-        """The reduced-attitude controller of a failure case, as just built (HoverError if it has none)."""
+    def _reduced_controller(self, failed: frozenset[int]) -> ReducedAttitudeController:
+        """The reduced-attitude controller of a failure case: the one prepare() designed, reset, else one built now
+        (HoverError if the case has none); either is as just built."""
         prepared = self._prepared.get(failed)
         if prepared is not None:
             prepared.reset()
@@ -318,7 +319,7 @@ class FlightController:
         failed = self.supervisor.failed
         if config in (Configuration.ONE_ROTOR_LOST, Configuration.TWO_OPPOSING_LOST):
             try:
-                self.reduced = self._build_reduced(failed)
+                self.reduced = self._reduced_controller(failed)
             except HoverError as exc:
                 self.supervisor.give_up(f"no relaxed hover for this airframe: {exc}", self.time_s)
                 self._drain_messages()
