@@ -20,9 +20,12 @@ from __future__ import annotations
 import csv
 import json
 from dataclasses import dataclass, field
+from enum import Enum
 from pathlib import Path
 
 import numpy as np
+
+from firmware_py.events import EventKind
 
 COLUMNS: tuple[str, ...] = (
     "t", "x", "y", "z", "x_ref", "y_ref", "z_ref", "vx", "vy", "vz", "qw", "qx", "qy", "qz", "p", "q", "r",
@@ -32,10 +35,36 @@ COLUMNS: tuple[str, ...] = (
 INDEX = {name: i for i, name in enumerate(COLUMNS)}
 
 
+class WorldEvent(Enum):
+    """Events of the simulated world (the physics side of a flight), beside the flight controller's EventKind."""
+
+    FAILURE_INJECTED = "a scripted propeller failure took effect in the physics"
+    FAULT = "a fault command (e.g. from MAVLink) changed a rotor's effectiveness in the physics"
+    OUTCOME = "the run reached an outcome (a crash, a loss) and the simulation goes on"
+
+
+_KINDS_BY_NAME: dict[str, EventKind | WorldEvent] = {k.name: k for k in (*EventKind, *WorldEvent)}
+assert len(_KINDS_BY_NAME) == len(EventKind) + len(WorldEvent), "event kind names must be unique"
+
+
 @dataclass
 class FlightEvent:
+    """One event of a flight at sim time time_s (s): its kind (the flight controller's EventKind or the world's
+    WorldEvent; None in logs written before kinds existed), its sentence, and the rotors (1-4) it concerns."""
+
     time_s: float
     text: str
+    kind: EventKind | WorldEvent | None = None
+    rotors: frozenset[int] = frozenset()
+
+    def as_json(self) -> dict:
+        return {"t": self.time_s, "text": self.text, "kind": self.kind.name if self.kind else None,
+                "rotors": sorted(self.rotors)}
+
+    @classmethod
+    def from_json(cls, item: dict) -> FlightEvent:
+        kind = _KINDS_BY_NAME.get(item.get("kind") or "")
+        return cls(float(item["t"]), str(item["text"]), kind, frozenset(int(r) for r in item.get("rotors", ())))
 
 
 @dataclass
@@ -57,8 +86,16 @@ class FlightLog:
         self._rows += 1
         return self._data[self._rows - 1]
 
-    def add_event(self, time_s: float, text: str) -> None:
-        self.events.append(FlightEvent(time_s, text))
+    def add_event(self, time_s: float, text: str, kind: EventKind | WorldEvent | None = None,
+                  rotors: frozenset[int] = frozenset()) -> None:
+        self.events.append(FlightEvent(time_s, text, kind, frozenset(rotors)))
+
+    def events_of(self, kind: EventKind | WorldEvent) -> list[FlightEvent]:
+        """The events of one kind, in time order."""
+        return [e for e in self.events if e.kind is kind]
+
+    def _sidecar(self) -> dict:
+        return {"metadata": self.metadata, "events": [e.as_json() for e in self.events]}
 
     @property
     def data(self) -> np.ndarray:
@@ -83,7 +120,7 @@ class FlightLog:
             writer.writerow(COLUMNS)
             for row in self.data:
                 writer.writerow([f"{v:.9g}" for v in row])
-        side = {"metadata": self.metadata, "events": [{"t": e.time_s, "text": e.text} for e in self.events]}
+        side = self._sidecar()
         path.with_suffix(".json").write_text(json.dumps(side, indent=2, default=str))
 
     @classmethod
@@ -101,13 +138,13 @@ class FlightLog:
         if side.exists():
             meta = json.loads(side.read_text())
             log.metadata = meta.get("metadata", {})
-            log.events = [FlightEvent(e["t"], e["text"]) for e in meta.get("events", [])]
+            log.events = [FlightEvent.from_json(e) for e in meta.get("events", [])]
         return log
 
     def save(self, path: Path) -> None:
         """Exact binary copy (numpy .npz with the metadata and events as JSON), for handing a log between
         processes without rounding."""
-        side = {"metadata": self.metadata, "events": [{"t": e.time_s, "text": e.text} for e in self.events]}
+        side = self._sidecar()
         with Path(path).open("wb") as fh:
             np.savez(fh, data=self.data, side=np.array(json.dumps(side, default=str)))
 
@@ -119,7 +156,7 @@ class FlightLog:
         if data.ndim != 2 or data.shape[1] != len(COLUMNS):
             raise ValueError(f"{path}: not an fcsim flight log")
         log = cls(metadata=side.get("metadata", {}))
-        log.events = [FlightEvent(e["t"], e["text"]) for e in side.get("events", [])]
+        log.events = [FlightEvent.from_json(e) for e in side.get("events", [])]
         log._data = data.copy()
         log._rows = data.shape[0]
         return log

@@ -7,17 +7,18 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, replace
 from enum import Enum
 
 import numpy as np
 from numba import njit
 
-from fcsim.flightlog import FlightLog
+from fcsim.flightlog import FlightLog, WorldEvent
 from fcsim.physics.simulator import Simulator, Touchdown
 from fcsim.scenarios import SCENARIOS, Failure, Goto, Scenario, Takeoff, controller_commands
 from firmware_py.airframe import Airframe, load_airframe
+from firmware_py.events import Event
 from firmware_py.flight_controller import ControllerSettings, FlightController
 from firmware_py.frames import ActuatorFrame
 from firmware_py.script import CommandScript
@@ -85,12 +86,18 @@ class ScenarioWorld:
             if isinstance(action, Failure):
                 for r in action.rotors:
                     self.sim.set_effectiveness(r, 0.0)
-                self.log.add_event(t, f"failure injected: rotor(s) {', '.join(map(str, action.rotors))}")
+                self.log.add_event(t, f"failure injected: rotor(s) {', '.join(map(str, action.rotors))}",
+                                   WorldEvent.FAILURE_INJECTED, frozenset(action.rotors))
             elif isinstance(action, Goto):
                 self.reference = np.array(action.position, dtype=float)
             elif isinstance(action, Takeoff):
                 self.reference = np.array([self.reference[0], self.reference[1],
                                            self.airframe.leg_height_m + action.altitude_m])
+
+    def add_controller_events(self, events: Iterable[Event]) -> None:
+        """Log the flight controller's events (kind, text, rotors) as they come."""
+        for ev in events:
+            self.log.add_event(ev.time_s, ev.text, ev.kind, ev.rotors)
 
     def after_tick(self, t: float, act: ActuatorFrame, last: bool) -> bool:
         """Log the tick, decide whether the run ends; if not, advance the physics by one controller period.
@@ -109,7 +116,8 @@ class ScenarioWorld:
                 verdict = None
         if verdict is not None and self.scenario.until_stopped and verdict is not RunOutcome.DIVERGED:
             if verdict is not self._reported:
-                self.log.add_event(t, f"{verdict.name.lower()}: {verdict.value} (the simulation goes on)")
+                self.log.add_event(t, f"{verdict.name.lower()}: {verdict.value} (the simulation goes on)",
+                                   WorldEvent.OUTCOME)
             self._reported = verdict
             verdict = None
         if verdict is not None:
@@ -158,8 +166,7 @@ def run_scenario(
         script.apply_due(fc, t)
         act = fc.answer(world.sim.sensor_frame(k))
         # The events of the last tick's follow-up and of this answer, as the SITL physics collects them with it.
-        for when, text in fc.events:
-            world.log.add_event(when, text)
+        world.add_controller_events(fc.events)
         fc.events.clear()
         if progress is not None and k % 500 == 0:
             progress(k / ticks)

@@ -13,6 +13,7 @@ from enum import Enum
 
 import numpy as np
 
+from firmware_py.events import EventKind, Notice
 from firmware_py.navigator import Navigator, NavItem, NavKind, return_legs
 
 
@@ -87,6 +88,8 @@ class AttitudeTarget:
             raise ValueError(f"thrust_n must be a finite number >= 0 N, got {self.thrust_n!r}")
 
 
+_MISSION_FINISHED = Notice(EventKind.MISSION_FINISHED, "mission finished")
+
 _FLYING = frozenset(FlightMode[name] for name in ("TAKEOFF", "HOLD", "GOTO", "LAND", "OFFBOARD", "MISSION", "RETURN"))
 
 
@@ -113,7 +116,7 @@ class Commander:
     target: np.ndarray = field(default_factory=lambda: np.zeros(3))
     velocity_ff: np.ndarray = field(default_factory=lambda: np.zeros(3))
     _landed_since: float | None = None
-    messages: list[str] = field(default_factory=list)
+    messages: list[Notice] = field(default_factory=list)  # events for the flight controller to stamp and forward
     navigator: Navigator | None = None  # MISSION and RETURN: the items being flown
     landing: bool = False  # descending to land (LAND, or the last leg of a mission or a return)
     offboard_position: np.ndarray | None = None  # OFFBOARD setpoint (m, world); None: velocity only
@@ -157,7 +160,7 @@ class Commander:
     def _set_mode(self, mode: FlightMode) -> None:
         if mode is not self.mode:
             self.mode = mode
-            self.messages.append(f"mode: {mode.value}")
+            self.messages.append(Notice(EventKind.MODE, f"mode: {mode.value}"))
         self.landing = mode is FlightMode.LAND
         if mode is not FlightMode.IDLE:
             self._idle_since = None
@@ -226,7 +229,7 @@ class Commander:
 
     def terminate(self) -> None:
         """Flight termination: rotors stopped at once, wherever the vehicle is."""
-        self.messages.append("flight terminated: rotors stopped")
+        self.messages.append(Notice(EventKind.FLIGHT_TERMINATED, "flight terminated: rotors stopped"))
         self._set_mode(FlightMode.DISARMED)
 
     def offboard(self, position: np.ndarray, setpoint: np.ndarray | None, velocity: np.ndarray | None) -> None:
@@ -298,13 +301,13 @@ class Commander:
         return Navigator(legs, self.settings.arrival_radius_m, reached=self.reached)
 
     def _landed(self, time_s: float) -> None:
-        self.messages.append("landed")
+        self.messages.append(Notice(EventKind.LANDED, "landed"))
         if self.navigator is not None and self.mode is FlightMode.MISSION:
             self.navigator.complete_current()  # the land item is done
-            self.messages.append("mission finished")
+            self.messages.append(_MISSION_FINISHED)
         elif self._return_seq >= 0:
             self.reached.append(self._return_seq)  # the mission's RTL item is done
-            self.messages.append("mission finished")
+            self.messages.append(_MISSION_FINISHED)
         self._return_seq = -1
         wait = self.disarm_after_landing_s
         if wait is None or self.stop_rotors_at_touchdown:
@@ -321,7 +324,7 @@ class Commander:
         if self.mode is FlightMode.IDLE:
             wait = self.disarm_after_landing_s
             if self._idle_since is not None and wait is not None and wait > 0 and time_s - self._idle_since >= wait:
-                self.messages.append("auto-disarm after landing")
+                self.messages.append(Notice(EventKind.AUTO_DISARM, "auto-disarm after landing"))
                 self._set_mode(FlightMode.DISARMED)
         elif self.mode is FlightMode.TAKEOFF:
             if abs(position[2] - self.target[2]) < s.arrival_radius_m:
@@ -352,7 +355,7 @@ class Commander:
             self._return_seq = self.navigator.current_seq
             self.navigator = self._return_navigator(position)
         else:
-            self.messages.append("mission finished")
+            self.messages.append(_MISSION_FINISHED)
             self._set_mode(FlightMode.HOLD)
             self.target = leg.target
 

@@ -7,7 +7,8 @@ An offboard attitude target (commander.attitude_target) replaces the position lo
 thrust along its body z axis, and the nominal controller flies its heading.
 A tick is answer(sensor) -> actuator frame, then after_answer(): the failure detector's judgement of the tick,
 which a loop does after sending the command (a rotor found lost changes the controllers from the next tick on).
-The same object is driven by the in-process runner, the SITL process and (later) the MAVLink endpoint.
+The same object is driven by the in-process runner and the SITL flight-controller process (whose MAVLink endpoint
+calls its command API between ticks). It reports what happens as typed events (firmware_py.events) in `events`.
 It sees only sensor frames and commands, never the simulator's state.
 """
 
@@ -32,6 +33,7 @@ from firmware_py.control.attitude import (
 from firmware_py.control.hover import HoverError
 from firmware_py.control.position import PositionController, PositionGains
 from firmware_py.control.reduced_attitude import ReducedAttitudeController, build_reduced_attitude_controller
+from firmware_py.events import Event, EventKind
 from firmware_py.failure_detector import FailureDetector
 from firmware_py.frames import ActuatorFrame, SensorFrame
 from firmware_py.navigator import NavItem
@@ -88,7 +90,7 @@ class FlightController:
         # Telemetry for logs: desired thrust direction in body axes and the equilibrium axis.
         self.n_body = np.array([0.0, 0.0, 1.0])
         self.n_bar = np.array([0.0, 0.0, 1.0])
-        self.events: list[tuple[float, str]] = []
+        self.events: list[Event] = []  # reported since the driver last took them (it clears the list)
         self.detector = FailureDetector(airframe, self.dt) if s.detect_failures else None
         self._judged: SensorFrame | None = None  # the last answer's sensor frame, for after_answer's detector
         self._scheduled_rate: float | None = None  # the last answer's spin rate (rad/s), for its schedule
@@ -275,7 +277,8 @@ class FlightController:
         found = self.detector.update(sensor.angular_rate_rad_s, sensor.specific_force_m_s2, sup.failed, judging)
         if found:
             rotors = ", ".join(map(str, sorted(found)))
-            self.events.append((self.time_s, f"failure detected: rotor {rotors} (IMU wrench residual)"))
+            self.events.append(Event(self.time_s, EventKind.FAILURE_DETECTED,
+                                     f"failure detected: rotor {rotors} (IMU wrench residual)", found))
             self.report_failure(found)
 
     def _attitude_target_force(self, target: AttitudeTarget) -> tuple[np.ndarray, float]:
@@ -333,11 +336,10 @@ class FlightController:
     def _drain_messages(self) -> None:
         if not (self.commander.messages or self.supervisor.events):
             return
-        for msg in self.commander.messages:
-            self.events.append((self.time_s, msg))
+        for notice in self.commander.messages:
+            self.events.append(notice.at(self.time_s))
         self.commander.messages.clear()
-        for ev in self.supervisor.events:
-            self.events.append((ev.time_s, ev.text))
+        self.events.extend(self.supervisor.events)
         self.supervisor.events.clear()
 
     def _output(self, seq: int, thrust: np.ndarray, armed: bool) -> ActuatorFrame:

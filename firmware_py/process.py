@@ -35,6 +35,7 @@ import numpy as np
 
 from firmware_py import wire
 from firmware_py.airframe import AirframeError, load_airframe
+from firmware_py.events import Event, EventKind
 from firmware_py.flight_controller import ControllerSettings, FlightController
 from firmware_py.frames import SensorFrame, TruthFrame
 from firmware_py.mavlink.autopilot import Autopilot
@@ -184,14 +185,14 @@ class FlightControllerProcess:
                 proc.wait()
         return stats
 
-    def _event(self, time_s: float, text: str) -> None:
-        self.put_event(wire.encode_event(time_s, text))
+    def _event(self, time_s: float, kind: EventKind, text: str) -> None:
+        self.put_event(wire.encode_event(Event(time_s, kind, text)))
 
     def _publish_events(self) -> None:
         if not self.fc.events:
             return
-        for when, text in self.fc.events:
-            self._event(when, text)
+        for event in self.fc.events:
+            self.put_event(wire.encode_event(event))
         self.fc.events.clear()
 
     def _annunciations(self) -> None:
@@ -237,14 +238,14 @@ class FlightControllerProcess:
         if not self.physics_lost and not self.physics_ended and silent >= PHYSICS_TIMEOUT_S:
             self.physics_lost = True
             log(f"physics process lost: no sensor frame for {silent * 1e3:.0f} ms (sim time {last_time_s:.3f} s)")
-            self._event(last_time_s, "physics process lost: no sensor frames")
+            self._event(last_time_s, EventKind.PHYSICS_LOST, "physics process lost: no sensor frames")
 
     def _found_physics(self, time_s: float) -> None:
         self.physics_ended = False
         if self.physics_lost:
             self.physics_lost = False
             log("physics process back")
-            self._event(time_s, "physics process back")
+            self._event(time_s, EventKind.PHYSICS_BACK, "physics process back")
 
     # --- lockstep ----------------------------------------------------------------------------------------
     def run_lockstep(self) -> int:

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from firmware_py.commander import CommandRefused
+from firmware_py.events import Event, EventKind
 from firmware_py.flight_controller import FlightController
 
 VERBS = ("start_in_flight", "report_failure", "goto", "takeoff", "land", "arm", "disarm")
@@ -47,7 +48,7 @@ class CommandScript:
             try:
                 _execute(fc, cmd)
             except CommandRefused as exc:
-                fc.events.append((t, f"command refused: {exc}"))
+                fc.events.append(Event(t, EventKind.COMMAND_REFUSED, f"command refused: {exc}"))
 
     def to_json(self) -> str:
         return json.dumps([{"t": c.time_s, "verb": c.verb, "args": list(c.args)} for c in self._pending])

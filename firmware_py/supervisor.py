@@ -1,13 +1,15 @@
 """Supervisor: each rotor's status, the controller configuration it implies, and the spin-up phase.
 
-Every change is a named event (SupervisorEvent) that the flight controller forwards to its logs and, later,
-to MAVLink STATUSTEXT.
+Every change is a typed event (firmware_py.events.Event) that the flight controller forwards to its logs, the
+SITL wire and MAVLink STATUSTEXT.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 from enum import Enum, IntEnum
+
+from firmware_py.events import Event, EventKind
 
 
 class Configuration(IntEnum):
@@ -47,13 +49,6 @@ def configuration_for(failed: frozenset[int]) -> Configuration:
     return Configuration.UNCONTROLLABLE
 
 
-@dataclass(frozen=True)
-class SupervisorEvent:
-    time_s: float
-    text: str
-    critical: bool = False
-
-
 @dataclass
 class Supervisor:
     """Tracks lambda_i (1 healthy, 0 lost) per rotor and the active configuration and phase."""
@@ -62,7 +57,7 @@ class Supervisor:
     effectiveness: list[float] = field(default_factory=lambda: [1.0, 1.0, 1.0, 1.0])
     configuration: Configuration = Configuration.NOMINAL
     phase: Phase = Phase.NOMINAL
-    events: list[SupervisorEvent] = field(default_factory=list)
+    events: list[Event] = field(default_factory=list)
     _failed: tuple[tuple[float, ...], frozenset[int]] = field(default=((), frozenset()), repr=False, compare=False)
 
     @property
@@ -86,9 +81,9 @@ class Supervisor:
         self.phase = Phase.NOMINAL if config is Configuration.NOMINAL else Phase.SPIN_UP
         if config is Configuration.UNCONTROLLABLE:
             self.phase = Phase.NOMINAL
-        self.events.append(SupervisorEvent(time_s, f"rotor {names} lost: {config.sentence}", critical=True))
+        self.events.append(Event(time_s, EventKind.ROTOR_LOST, f"rotor {names} lost: {config.sentence}", new))
         if self.phase is Phase.SPIN_UP:
-            self.events.append(SupervisorEvent(time_s, f"phase: {Phase.SPIN_UP.value}"))
+            self.events.append(Event(time_s, EventKind.PHASE, f"phase: {Phase.SPIN_UP.value}"))
         return True
 
     def clear(self, rotors: set[int], time_s: float) -> None:
@@ -100,20 +95,20 @@ class Supervisor:
             self.effectiveness[r - 1] = 1.0
         self.configuration = configuration_for(self.failed)
         self.phase = Phase.NOMINAL if self.configuration is Configuration.NOMINAL else self.phase
-        self.events.append(SupervisorEvent(time_s, f"rotor {', '.join(map(str, sorted(fixed)))} healthy again"))
+        names = ", ".join(map(str, sorted(fixed)))
+        self.events.append(Event(time_s, EventKind.ROTOR_HEALTHY, f"rotor {names} healthy again", frozenset(fixed)))
 
     def give_up(self, reason: str, time_s: float) -> None:
         """No controller can fly the remaining rotors: stop them (the configuration says why)."""
         self.configuration = Configuration.UNCONTROLLABLE
         self.phase = Phase.NOMINAL
-        self.events.append(SupervisorEvent(time_s, f"{Configuration.UNCONTROLLABLE.sentence}: {reason}", True))
+        self.events.append(Event(time_s, EventKind.UNCONTROLLABLE, f"{Configuration.UNCONTROLLABLE.sentence}: {reason}",
+                                 self.failed))
 
     def update_spin(self, yaw_rate_rad_s: float, time_s: float) -> None:
         """Leave the spin-up phase once the body spins fast enough."""
         if self.phase is Phase.SPIN_UP and abs(yaw_rate_rad_s) >= self.spin_up_rate_rad_s:
             self.phase = Phase.REDUCED
             self.events.append(
-                SupervisorEvent(
-                    time_s, f"phase: {Phase.REDUCED.value} (|r| = {abs(yaw_rate_rad_s):.1f} rad/s)"
-                )
+                Event(time_s, EventKind.PHASE, f"phase: {Phase.REDUCED.value} (|r| = {abs(yaw_rate_rad_s):.1f} rad/s)")
             )

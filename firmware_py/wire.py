@@ -7,7 +7,8 @@ with the reason; nothing is half-read.
   SENSORS   (physics -> FC)  sim time t (s) + SensorFrame arrays (SI units, world z up, body FLU)
   ACTUATORS (FC -> physics)  sim time t of the sensor frame answered + thrust commands (N) + status
   FAULT     (anyone -> physics, FC)  rotor (1-4), effectiveness lambda (0 lost .. 1 healthy), annunciate flag
-  EVENT     (FC -> anyone)   sim time t (s) + UTF-8 text (variable length, at most MAX_TEXT bytes)
+  EVENT     (FC -> anyone)   a typed event (firmware_py.events.Event): sim time t (s), kind code (u8), rotor mask
+            (u8, bit 0 = rotor 1), text length (u16), then the UTF-8 text (at most MAX_TEXT bytes)
   END       (physics -> FC, on the sensors key)  no body: the run is over
   TRUTH     (physics -> anyone)  sim time t (s) + TruthFrame arrays, laid out as SENSORS: the true state without
             sensor noise (logs, tests, ground-truth telemetry); 100 Hz of sim time, published without waiting,
@@ -27,10 +28,11 @@ from enum import IntEnum
 
 import numpy as np
 
+from firmware_py.events import Event, EventKind, mask_rotors, rotor_mask
 from firmware_py.frames import ActuatorFrame, SensorFrame, TruthFrame
 
 MAGIC = b"FCSM"
-VERSION = 1
+VERSION = 2  # 2: EVENT frames carry the event kind and its rotors
 MAX_TEXT = 1024
 _HEADER = struct.Struct("<4sHHQ")
 
@@ -49,7 +51,7 @@ class WireError(ValueError):
 
 
 _FAULT = struct.Struct("<Bd?")  # rotor, effectiveness, annunciated
-_EVENT = struct.Struct("<dH")  # t, text length (then the text)
+_EVENT = struct.Struct("<dBBH")  # t, kind code, rotor mask, text length (then the text)
 _F8 = np.dtype("<f8")
 _KINDS = {int(k): k for k in Kind}
 
@@ -209,16 +211,23 @@ def decode_fault(payload: bytes) -> FaultCommand:
     return FaultCommand(rotor, lam, annunciated)
 
 
-def encode_event(time_s: float, text: str, seq: int = 0) -> bytes:
-    data = text.encode()[:MAX_TEXT]
-    return _header(Kind.EVENT, seq) + _EVENT.pack(time_s, len(data)) + data
+def encode_event(event: Event, seq: int = 0) -> bytes:
+    data = event.text.encode()[:MAX_TEXT]
+    body = _EVENT.pack(event.time_s, event.kind.code, rotor_mask(event.rotors), len(data))
+    return _header(Kind.EVENT, seq) + body + data
 
 
-def decode_event(payload: bytes) -> tuple[float, str]:
+def decode_event(payload: bytes) -> Event:
     _, body = _body(payload, Kind.EVENT, None)
     if len(body) < _EVENT.size:
         raise WireError("EVENT: truncated")
-    t, n = _EVENT.unpack_from(body)
+    t, code, mask, n = _EVENT.unpack_from(body)
     if len(body) != _EVENT.size + n or n > MAX_TEXT:
         raise WireError(f"EVENT: text length {n} does not match the {len(body) - _EVENT.size} bytes sent")
-    return t, bytes(body[_EVENT.size :]).decode(errors="replace")
+    try:
+        kind = EventKind.from_code(code)
+    except ValueError as exc:
+        raise WireError(f"EVENT: {exc}") from None
+    if mask > 0b1111:
+        raise WireError(f"EVENT: rotor mask {mask:#x} names rotors beyond 4")
+    return Event(t, kind, bytes(body[_EVENT.size :]).decode(errors="replace"), mask_rotors(mask))

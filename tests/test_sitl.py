@@ -35,6 +35,7 @@ from fcsim.cli import main as fcsim_main  # noqa: E402
 from fcsim.runner import run_scenario  # noqa: E402
 from fcsim.sitl.launcher import Instance, InstanceConfig, run_in_processes  # noqa: E402
 from firmware_py import wire  # noqa: E402
+from firmware_py.events import Event, EventKind  # noqa: E402
 from firmware_py.frames import ActuatorFrame, SensorFrame  # noqa: E402
 from firmware_py.transport import Inbox, key, open_session, publisher, zenoh_port  # noqa: E402
 
@@ -205,8 +206,9 @@ def test_lockstep_processes_match_in_process_runner(instances, scenario, seed, i
         f"max position difference {np.abs(run.log.data[:, 1:4] - ref.log.data[:, 1:4]).max()} m")
     # The flight's events match; process-health events (a stall seen on the wall clock, e.g. while a fresh
     # machine compiles) are about the processes, not the flight, and may come on top.
-    flight_events = [(e.time_s, e.text) for e in run.log.events if not e.text.startswith("physics process")]
-    assert flight_events == [(e.time_s, e.text) for e in ref.log.events]
+    process_health = (EventKind.PHYSICS_LOST, EventKind.PHYSICS_BACK)
+    flight_events = [(e.time_s, e.kind, e.text, e.rotors) for e in run.log.events if e.kind not in process_health]
+    assert flight_events == [(e.time_s, e.kind, e.text, e.rotors) for e in ref.log.events]
     assert metrics.score(run.log).mse3 == metrics.score(ref.log).mse3
     assert run.log.metadata["rejected_frames"] == 0
     assert not instance_pids(instance)
@@ -503,7 +505,8 @@ def test_bad_frames_are_rejected_with_a_reason_and_the_processes_keep_running(in
         (wire.encode_fault(wire.FaultCommand(2, 1.5)), "FAULT: effectiveness 1.5 is not within [0, 1]"),
         (wire.encode_fault(wire.FaultCommand(2, math.nan)), "FAULT: effectiveness nan"),
     ]
-    bad_events = [(wire.encode_event(1.0, "hello") + b"!", "EVENT: text length 5 does not match the 6 bytes")]
+    bad_events = [(wire.encode_event(Event(1.0, EventKind.MODE, "hello")) + b"!",
+                   "EVENT: text length 5 does not match the 6 bytes")]
     with service(n, errlog, tmp_path) as inst, probe(n) as session:
         sensors = Inbox(session, key(n, "sensors"))
         assert sensors.get(5.0) is not None
@@ -604,10 +607,12 @@ def test_wire_actuators_round_trip():
 def test_wire_fault_and_event_round_trip():
     for cmd in (wire.FaultCommand(4, 0.0), wire.FaultCommand(1, 0.25, annunciated=False)):
         assert wire.decode_fault(wire.encode_fault(cmd, seq=3)) == cmd
-    for message in ("", "rotor 4 lost: reduced attitude", "ünïcødé ✈"):
-        assert wire.decode_event(wire.encode_event(3.25, message)) == (3.25, message)
-    long = "x" * (wire.MAX_TEXT + 100)
-    assert wire.decode_event(wire.encode_event(0.0, long)) == (0.0, "x" * wire.MAX_TEXT)
+    for event in (Event(3.25, EventKind.MODE, ""),
+                  Event(3.25, EventKind.ROTOR_LOST, "rotor 2, 4 lost: reduced attitude", frozenset({2, 4})),
+                  Event(0.5, EventKind.FAILURE_DETECTED, "ünïcødé ✈", frozenset({1, 2, 3, 4}))):
+        assert wire.decode_event(wire.encode_event(event)) == event
+    long = Event(0.0, EventKind.PHASE, "x" * (wire.MAX_TEXT + 100))
+    assert wire.decode_event(wire.encode_event(long)) == Event(0.0, EventKind.PHASE, "x" * wire.MAX_TEXT)
 
 
 @pytest.mark.parametrize("kind", ["sensors", "actuators"])
@@ -636,7 +641,7 @@ def test_wire_rejects_bad_fault_and_event_frames():
             wire.decode_fault(wire.encode_fault(wire.FaultCommand(1, lam)))
     with pytest.raises(wire.WireError, match="body of"):
         wire.decode_fault(wire.encode_fault(wire.FaultCommand(1, 0.0))[:-1])
-    event = wire.encode_event(1.0, "hello")
+    event = wire.encode_event(Event(1.0, EventKind.MODE, "hello"))
     with pytest.raises(wire.WireError, match="text length 5 does not match the 4 bytes"):
         wire.decode_event(event[:-1])
     with pytest.raises(wire.WireError, match="text length 5 does not match the 6 bytes"):
@@ -645,12 +650,16 @@ def test_wire_rejects_bad_fault_and_event_frames():
         wire.decode_event(event[:25])
     with pytest.raises(wire.WireError, match="expected a EVENT frame"):
         wire.decode_event(wire.encode_fault(wire.FaultCommand(1, 0.0)))
-    with pytest.raises(wire.WireError, match="wire version 2"):
-        wire.decode_event(event[:4] + struct.pack("<H", 2) + event[6:])
+    with pytest.raises(wire.WireError, match="wire version 1"):
+        wire.decode_event(event[:4] + struct.pack("<H", 1) + event[6:])
     n = wire.MAX_TEXT + 1
-    too_long = event[:HEADER] + struct.pack("<dH", 0.0, n) + b"y" * n
+    too_long = event[:HEADER] + struct.pack("<dBBH", 0.0, EventKind.MODE.code, 0, n) + b"y" * n
     with pytest.raises(wire.WireError, match="text length"):
         wire.decode_event(too_long)
+    with pytest.raises(wire.WireError, match="no event kind has code 200"):
+        wire.decode_event(event[:HEADER] + struct.pack("<dBBH", 0.0, 200, 0, 0))
+    with pytest.raises(wire.WireError, match="rotor mask 0x10"):
+        wire.decode_event(event[:HEADER] + struct.pack("<dBBH", 0.0, EventKind.MODE.code, 0x10, 0))
 
 
 def test_service_processes_lock_their_memory_when_allowed():

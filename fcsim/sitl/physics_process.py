@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fcsim.flightlog import WorldEvent
 from fcsim.runner import CONTROL_PERIOD_S, ScenarioWorld
 from fcsim.scenarios import SCENARIOS, service_scenario
 from fcsim.sitl.pacing import Pacer, parse_speed
@@ -92,7 +93,8 @@ class PhysicsProcess:
             if cmd is None:
                 continue
             self.world.sim.set_effectiveness(cmd.rotor, cmd.effectiveness)
-            self.world.log.add_event(t, f"fault: rotor {cmd.rotor} effectiveness {cmd.effectiveness:g}")
+            self.world.log.add_event(t, f"fault: rotor {cmd.rotor} effectiveness {cmd.effectiveness:g}",
+                                     WorldEvent.FAULT, frozenset({cmd.rotor}))
 
     def _sensors(self, k: int) -> bytes:
         """The SENSORS payload of tick k: the simulator's noisy readings now (draws the tick's noise)."""
@@ -110,7 +112,7 @@ class PhysicsProcess:
         for payload in self.events.drain():
             event = self.gate.decode(wire.decode_event, payload, "event")
             if event is not None:
-                self.world.log.add_event(*event)
+                self.world.add_controller_events((event,))
 
     # --- lockstep ----------------------------------------------------------------------------------------
     def _await_actuators(self, k: int, sensors: bytes) -> ActuatorFrame | None:

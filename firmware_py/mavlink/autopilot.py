@@ -16,6 +16,7 @@ from collections.abc import Callable
 import numpy as np
 
 from firmware_py.commander import AttitudeTarget, CommandRefused, FlightMode
+from firmware_py.events import EventKind
 from firmware_py.flight_controller import FlightController
 from firmware_py.frames import ActuatorFrame, SensorFrame, TruthFrame
 from firmware_py.mavlink.bridge import Bridge, VehicleState
@@ -80,9 +81,8 @@ class Autopilot:
         for seq in c.reached:
             self.bridge.reached.put(seq)
         c.reached.clear()
-        for _, text in fc.events:
-            critical = "lost" in text or "no relaxed hover" in text
-            self.bridge.events.put((S.MAV_SEVERITY_CRITICAL if critical else S.MAV_SEVERITY_INFO, text))
+        for event in fc.events:
+            self.bridge.events.put((int(event.severity), event.text))
 
     def set_mission(self, items: tuple) -> None:
         """A new mission was uploaded (to the endpoint process): progress starts over."""
@@ -98,7 +98,8 @@ class Autopilot:
             else:
                 seq = nav.items[nav.index].seq
                 self.mission_seq = seq if seq >= 0 else self.mission_seq
-        elif self.mission_seq < len(self.mission_items) and any("mission finished" in t for _, t in self.fc.events):
+        elif self.mission_seq < len(self.mission_items) and any(
+                e.kind is EventKind.MISSION_FINISHED for e in self.fc.events):
             self.mission_seq = len(self.mission_items)
         return self.mission_seq
 
