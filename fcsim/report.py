@@ -14,14 +14,15 @@ import json
 import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
 
 from fcsim import metrics
 from fcsim.flightlog import FlightLog
+
+if TYPE_CHECKING:  # matplotlib is imported when a figure is drawn (0.4 s: a run without plots does not pay it)
+    from matplotlib.figure import Figure
 
 _CONTROLLER_COLORS = {"lqi": "C0", "mpc": "C1"}
 _ROTOR_COLORS = ("C0", "C1", "C2", "C3")
@@ -91,7 +92,7 @@ def _figure(
     (the axes carry thin vertical lines with the numbers). Returns (figure, axes array)."""
     events = _events(results)
     if not events:
-        fig = Figure(figsize=(width_in, height_in), layout="constrained")
+        fig = _new_figure(figsize=(width_in, height_in), layout="constrained")
         return fig, np.atleast_1d(fig.subplots(nrows, 1, sharex=True))
     shown = events[:_MAX_EVENT_LINES]
     lines = [f"{i:>2}  {t:7.2f} s  {text}" for i, (t, text) in enumerate(shown, start=1)]
@@ -100,7 +101,7 @@ def _figure(
     columns = 2 if len(lines) > 6 else 1
     per_column = math.ceil(len(lines) / columns)
     list_height = 0.14 * per_column + 0.2
-    fig = Figure(figsize=(width_in, height_in + list_height), layout="constrained")
+    fig = _new_figure(figsize=(width_in, height_in + list_height), layout="constrained")
     top, bottom = fig.subfigures(2, 1, height_ratios=[height_in, list_height])
     axes = np.atleast_1d(top.subplots(nrows, 1, sharex=True))
     width = 130 if columns == 1 else 66
@@ -120,9 +121,17 @@ def _figure(
     return fig, axes
 
 
+def _new_figure(**options: Any) -> Figure:
+    from matplotlib.figure import Figure
+
+    return Figure(**options)
+
+
 def _save(fig: Figure, path: Path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
     FigureCanvasAgg(fig)
     fig.savefig(path, dpi=120)
     return path
@@ -264,7 +273,7 @@ def plot_trajectory_3d(results: Sequence[Any], path: Path) -> Path:
     """3-D path of each run (m, world z up) with the reference path dashed."""
     from mpl_toolkits.mplot3d import Axes3D  # noqa: F401  (registers the 3d projection)
 
-    fig = Figure(figsize=(7.0, 6.0), layout="constrained")
+    fig = _new_figure(figsize=(7.0, 6.0), layout="constrained")
     ax = fig.add_subplot(projection="3d")
     several = _several_vehicles(results)
     for i, run in enumerate(results):

@@ -18,6 +18,7 @@ from fcsim.flightlog import FlightLog, WorldEvent
 from fcsim.physics.simulator import Simulator, Touchdown
 from fcsim.scenarios import SCENARIOS, Failure, Goto, Scenario, Takeoff, controller_commands
 from firmware_py.airframe import Airframe, load_airframe
+from firmware_py.control.reduced_attitude import ControllerLibrary
 from firmware_py.events import Event
 from firmware_py.flight_controller import ControllerSettings, FlightController
 from firmware_py.frames import ActuatorFrame
@@ -30,7 +31,7 @@ class RunOutcome(Enum):
     COMPLETED = "the scenario ran to its end"
     LANDED = "the vehicle landed and disarmed"
     CRASHED = "the vehicle hit the ground while flying"
-    LOST_CONTROL = "the vehicle lost control (flipped over or left the flight area)"
+    LOST_CONTROL = "the vehicle lost control (it left the flight area)"
     DIVERGED = "the simulation produced non-finite numbers"
 
 
@@ -68,7 +69,8 @@ class ScenarioWorld:
             self.sim.place_on_ground()
             self.reference[:] = self.sim.state[0:3]
         else:
-            self.sim.place_in_hover(scenario.start_position)
+            self.sim.place_in_flight(scenario.start_position, scenario.start_velocity, scenario.start_attitude,
+                                     scenario.start_rate)
             self.reference[:] = scenario.start_position
         self.log = FlightLog(metadata={"scenario": scenario.name, "vehicle": airframe.name,
                                        "controller": controller, "seed": seed, "description": scenario.description})
@@ -104,8 +106,8 @@ class ScenarioWorld:
         Returns True when the run is over."""
         if self.record:
             sim = self.sim
-            _fill_row(self.log.next_row(), t, sim.state, self.reference, sim.effectiveness, act.thrust_cmd_n,
-                      act.n_body, act.n_bar, act.configuration)
+            _fill_row(self.log.next_row(), t, sim.state, self.reference, sim.effectiveness, sim.airframe.thrust_scale,
+                      act.thrust_cmd_n, act.n_body, act.n_bar, act.configuration)
         self._flown = self._flown or act.flying
         verdict = _verdict(self.sim, act, self.scenario, self._flown)
         if verdict is RunOutcome.LANDED:
@@ -142,8 +144,11 @@ def run_scenario(
     settings: ControllerSettings | None = None,
     model_airframe: Airframe | None = None,
     on_controller: Callable[[FlightController], None] | None = None,
+    library: ControllerLibrary | None = None,
 ) -> RunResult:
     """Fly one scenario in-process. model_airframe: what the controller believes (default: the true vehicle).
+    library: reduced-attitude controllers designed for model_airframe and these settings, shared between runs
+    (fcsim.campaign's workers keep one per vehicle and controller); default: designed for this run.
 
     on_controller: called once with the FlightController right after it is created, before the first tick
     (lets benchmarks and tests inspect it after the run, e.g. the MPC solve times of `fc.reduced`).
@@ -154,7 +159,7 @@ def run_scenario(
     if abs(1.0 / settings.rate_hz - CONTROL_PERIOD_S) > 1e-12:
         raise ValueError(f"the runner steps the physics at {1 / CONTROL_PERIOD_S:g} Hz")
     world = ScenarioWorld(scenario, airframe, seed, controller)
-    fc = FlightController(model_airframe or airframe, settings)
+    fc = FlightController(model_airframe or airframe, settings, library)
     if on_controller is not None:
         on_controller(fc)
     script = CommandScript(controller_commands(scenario))
@@ -180,17 +185,17 @@ def run_scenario(
 
 
 @njit(cache=True)
-def _fill_row(row: np.ndarray, t: float, state: np.ndarray, ref: np.ndarray, lam: np.ndarray, cmd: np.ndarray,
-              n_body: np.ndarray, n_bar: np.ndarray, configuration: int) -> None:
+def _fill_row(row: np.ndarray, t: float, state: np.ndarray, ref: np.ndarray, lam: np.ndarray, thrust_scale: float,
+              cmd: np.ndarray, n_body: np.ndarray, n_bar: np.ndarray, configuration: int) -> None:
     """Write one flight-log row (fcsim.flightlog.COLUMNS) in place: time t (s), the simulator state (layout of
-    fcsim.physics.dynamics), the position reference ref (m, world), propeller effectiveness lam, and the
-    actuator frame's thrust commands cmd (N), n_body, n_bar (body) and configuration code."""
+    fcsim.physics.dynamics), the position reference ref (m, world), propeller effectiveness lam, the airframe's
+    thrust scale, and the actuator frame's thrust commands cmd (N), n_body, n_bar (body) and configuration code."""
     row[0] = t
     row[1:4] = state[0:3]
     row[4:7] = ref
     row[7:17] = state[3:13]  # velocity, attitude, body rates
     for i in range(4):
-        row[17 + i] = state[13 + i] * lam[i]  # thrust produced (Simulator.rotor_thrust_n)
+        row[17 + i] = state[13 + i] * lam[i] * thrust_scale  # thrust produced (Simulator.rotor_thrust_n)
     row[21:25] = cmd
     row[25:29] = lam
     row[29:32] = n_body
@@ -198,29 +203,25 @@ def _fill_row(row: np.ndarray, t: float, state: np.ndarray, ref: np.ndarray, lam
     row[35] = configuration
 
 
-_FLIPPED_COS = math.cos(math.radians(100))
-
-
 @njit(cache=True)
-def _state_checks(s: np.ndarray) -> tuple[bool, bool, bool]:
-    """(diverged, outside the flight area, flipped over) of a simulator state (layout of
-    fcsim.physics.dynamics).
+def _state_checks(s: np.ndarray) -> tuple[bool, bool]:
+    """(diverged, outside the flight area) of a simulator state (layout of fcsim.physics.dynamics).
 
     Diverged: the sum of the state is not finite; summed in numpy's order for 17 elements (8 pairwise
     accumulators, then the last), so that it overflows exactly when `s.sum()` does.
-    Outside: a position coordinate beyond FLIGHT_AREA_M. Flipped: body z more than 100 deg from world z.
+    Outside: a position coordinate beyond FLIGHT_AREA_M. (An attitude ends no run: a vehicle that flips over and
+    recovers has not crashed; one that does not recover ends on the ground.)
     """
     r0, r1, r2, r3 = s[0] + s[8], s[1] + s[9], s[2] + s[10], s[3] + s[11]
     r4, r5, r6, r7 = s[4] + s[12], s[5] + s[13], s[6] + s[14], s[7] + s[15]
     total = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7)) + s[16]
     outside = max(abs(s[0]), abs(s[1]), abs(s[2])) > FLIGHT_AREA_M
-    tilt_cos = 1 - 2 * (s[7] ** 2 + s[8] ** 2)  # body z . world z
-    return not math.isfinite(total), outside, tilt_cos < _FLIPPED_COS
+    return not math.isfinite(total), outside
 
 
 def _verdict(sim: Simulator, act: ActuatorFrame, scenario: Scenario, flown: bool) -> RunOutcome | None:
     """How the run ends at this tick, if it does."""
-    diverged, outside, flipped = _state_checks(sim.state)
+    diverged, outside = _state_checks(sim.state)
     if diverged:
         return RunOutcome.DIVERGED
     if outside:
@@ -229,6 +230,4 @@ def _verdict(sim: Simulator, act: ActuatorFrame, scenario: Scenario, flown: bool
         return RunOutcome.CRASHED
     if flown and scenario.end_when_disarmed and not act.armed:
         return RunOutcome.LANDED
-    if act.flying and flipped:
-        return RunOutcome.LOST_CONTROL
     return None

@@ -6,8 +6,9 @@ The paper's scenario (physics.md section 7): hover at (0, 0, 2) m on four rotors
 
 from __future__ import annotations
 
+import json
 import math
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 
 from fcsim.physics.environment import TYPICAL_NOISE, SensorNoise, Wind
 from firmware_py.script import TimedCommand
@@ -42,6 +43,26 @@ class Land(Action):
 
 
 @dataclass(frozen=True)
+class Hold(Action):
+    """Hold the position the vehicle is at (as a ground station's Hold does)."""
+
+
+@dataclass(frozen=True)
+class Velocity(Action):
+    """Fly a velocity (m/s, world) as an offboard setpoint, until another command."""
+
+    velocity_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class Mission(Action):
+    """Fly waypoints (m, world) one after another at a horizontal cruise speed (m/s), holding at the last."""
+
+    waypoints: tuple[tuple[float, float, float], ...] = ()
+    speed_m_s: float = 2.0
+
+
+@dataclass(frozen=True)
 class Arm(Action):
     pass
 
@@ -53,6 +74,11 @@ class Scenario:
     duration_s: float
     actions: tuple[Action, ...]
     start_position: tuple[float, float, float] | None = (0.0, 0.0, 2.0)  # None: on the ground at the origin
+    # The rest of the start state, in the air (start_position set): velocity (m/s, world), attitude (unit quaternion
+    # w, x, y, z, body -> world) and body rates (rad/s, body FLU). Rotors start at the thrust that carries the weight.
+    start_velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    start_attitude: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
+    start_rate: tuple[float, float, float] = (0.0, 0.0, 0.0)
     noise: SensorNoise = TYPICAL_NOISE
     wind: Wind = field(default_factory=Wind)
     scored: bool = False  # scored as in physics.md section 7
@@ -123,6 +149,13 @@ def controller_commands(scenario: Scenario) -> list[TimedCommand]:
             commands.append(TimedCommand(a.time_s, "land"))
         elif isinstance(a, Arm):
             commands.append(TimedCommand(a.time_s, "arm"))
+        elif isinstance(a, Hold):
+            commands.append(TimedCommand(a.time_s, "hold"))
+        elif isinstance(a, Velocity):
+            commands.append(TimedCommand(a.time_s, "offboard_velocity", tuple(a.velocity_m_s)))
+        elif isinstance(a, Mission):
+            flat = tuple(c for w in a.waypoints for c in w)
+            commands.append(TimedCommand(a.time_s, "mission", (a.speed_m_s, *flat)))
     return commands
 
 
@@ -155,3 +188,36 @@ def _all() -> dict[str, Scenario]:
 
 
 SCENARIOS: dict[str, Scenario] = _all()
+
+
+# --- scenarios as data files (a scenario flown by another process) -------------------------------------------
+
+_ACTIONS = {cls.__name__: cls for cls in (Failure, Goto, Takeoff, Land, Arm, Hold, Velocity, Mission)}
+
+
+def scenario_to_json(scenario: Scenario) -> str:
+    """A scenario as JSON text that scenario_from_json reads back into an equal scenario."""
+    doc = asdict(scenario)
+    doc["actions"] = [{"type": type(a).__name__, **asdict(a)} for a in scenario.actions]
+    return json.dumps(doc, allow_nan=True)
+
+
+def _tuples(value):
+    return tuple(_tuples(v) for v in value) if isinstance(value, list) else value
+
+
+def scenario_from_json(text: str) -> Scenario:
+    """The scenario of scenario_to_json's text (ValueError if it is not one)."""
+    try:
+        doc = json.loads(text)
+        actions = []
+        for item in doc.pop("actions"):
+            cls = _ACTIONS[item.pop("type")]
+            actions.append(cls(**{k: _tuples(v) for k, v in item.items()}))
+        noise = SensorNoise(**doc.pop("noise"))
+        wind = doc.pop("wind")
+        wind = Wind(**{**wind, "mean_m_s": tuple(wind["mean_m_s"])})
+        values = {f.name: _tuples(doc[f.name]) for f in fields(Scenario) if f.name in doc}
+        return Scenario(**{**values, "actions": tuple(actions), "noise": noise, "wind": wind})
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        raise ValueError(f"not a scenario file: {exc}") from None

@@ -7,6 +7,11 @@ omega_i = s_i * Omega_i with s = (-1, +1, -1, +1).
 
 The simulator imports this module (as a simulator implements an autopilot's airframe format);
 the flight controller uses the same data for its models.
+
+Two optional fields describe a built vehicle rather than its design, so a simulated ("plant") vehicle can differ
+from the airframe its flight controller believes in: `cg_offset_m` (where the centre of mass sits relative to the
+rotors' centre) and `thrust_scale` (thrust produced per unit of thrust command). The simulator flies them; the
+flight controller's models assume 0 and 1 whatever its file says.
 """
 
 from __future__ import annotations
@@ -45,6 +50,12 @@ class Airframe:
     thrust_min_n: float  # least thrust of a running rotor, N
     thrust_max_n: float  # most thrust of one rotor, N
     leg_height_m: float  # feet this far below the centre of mass, m
+    # Plant-only (the flight controller assumes the defaults): the centre of mass relative to the rotors' centre
+    # (m, body axes; the rotors and feet sit at their nominal places minus this), and the thrust each rotor produces
+    # per newton of thrust command (its reaction torque and its limits scale with it: a propeller whose k_T differs
+    # from the calibration the ESCs use).
+    cg_offset_m: np.ndarray = field(default_factory=lambda: np.zeros(3), repr=False)
+    thrust_scale: float = 1.0
 
     @property
     def weight_n(self) -> float:
@@ -109,7 +120,7 @@ def _validated(values: dict, source: str) -> Airframe:
     missing = sorted(required - values.keys())
     if missing:
         raise AirframeError(f"{source}: missing {', '.join(missing)}")
-    unknown = sorted(values.keys() - required - {"description"})
+    unknown = sorted(values.keys() - required - {"description", *_PLANT_FIELDS})
     if unknown:
         raise AirframeError(f"{source}: unknown field(s) {', '.join(unknown)}")
     numbers: dict[str, float] = {}
@@ -143,4 +154,49 @@ def _validated(values: dict, source: str) -> Airframe:
         description=str(values.get("description", "")),
         inertia_kg_m2=inertia,
         **numbers,
+        **_plant_fields(values, source, numbers["arm_length_m"]),
     )
+
+
+_PLANT_FIELDS = ("cg_offset_m", "thrust_scale")
+
+
+def airframe_toml(airframe: Airframe) -> str:
+    """The airframe as the TOML text load_airframe reads back into an equal airframe (floats exactly: repr)."""
+
+    def number(x: float) -> str:
+        return repr(float(x))
+
+    def vector(v) -> str:
+        return "[" + ", ".join(number(x) for x in v) + "]"
+
+    lines = [f"name = {_toml_string(airframe.name)}", f"description = {_toml_string(airframe.description)}"]
+    lines += [f"{key} = {number(getattr(airframe, key))}" for key in _FLOAT_FIELDS]
+    lines.append("inertia_kg_m2 = [" + ", ".join(vector(row) for row in airframe.inertia_kg_m2) + "]")
+    lines.append(f"cg_offset_m = {vector(airframe.cg_offset_m)}")
+    lines.append(f"thrust_scale = {number(airframe.thrust_scale)}")
+    return "\n".join(lines) + "\n"
+
+
+def _toml_string(text: str) -> str:
+    escaped = text.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n")
+    return f'"{escaped}"'
+
+
+def _plant_fields(values: dict, source: str, arm_m: float) -> dict:
+    """The optional plant-only fields, validated: cg_offset_m (3 finite numbers, m, horizontally within a quarter of
+    the arm) and thrust_scale (a finite number within 0.1..10)."""
+    try:
+        offset = np.array(values.get("cg_offset_m", (0.0, 0.0, 0.0)), dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise AirframeError(f"{source}: cg_offset_m must be 3 numbers (m, body axes)") from exc
+    if offset.shape != (3,) or not np.all(np.isfinite(offset)):
+        raise AirframeError(f"{source}: cg_offset_m must be 3 finite numbers (m, body axes)")
+    if math.hypot(offset[0], offset[1]) > 0.25 * arm_m:
+        raise AirframeError(f"{source}: cg_offset_m is more than a quarter of the arm ({0.25 * arm_m:g} m) "
+                            "from the rotors' centre")
+    scale = values.get("thrust_scale", 1.0)
+    if isinstance(scale, bool) or not isinstance(scale, int | float) or not 0.1 <= scale <= 10.0:
+        raise AirframeError(f"{source}: thrust_scale must be a number within 0.1..10, got {scale!r}")
+    offset.setflags(write=False)
+    return {"cg_offset_m": offset, "thrust_scale": float(scale)}

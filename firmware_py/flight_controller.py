@@ -32,7 +32,7 @@ from firmware_py.control.attitude import (
 )
 from firmware_py.control.hover import HoverError
 from firmware_py.control.position import PositionController, PositionGains
-from firmware_py.control.reduced_attitude import ReducedAttitudeController, build_reduced_attitude_controller
+from firmware_py.control.reduced_attitude import ControllerLibrary, ReducedAttitudeController
 from firmware_py.events import Event, EventKind
 from firmware_py.failure_detector import FailureDetector
 from firmware_py.frames import ActuatorFrame, SensorFrame
@@ -69,7 +69,10 @@ class ControllerSettings:
 class FlightController:
     """Plain-object flight controller for one quadrotor."""
 
-    def __init__(self, airframe: Airframe, settings: ControllerSettings | None = None) -> None:
+    def __init__(self, airframe: Airframe, settings: ControllerSettings | None = None,
+                 library: ControllerLibrary | None = None) -> None:
+        """library: the reduced-attitude controllers to fly failures with (designed on first use); flights in a row
+        with the same airframe and settings may share one (fcsim's campaigns do). Default: a library of its own."""
         self.airframe = airframe
         self.settings = s = settings or ControllerSettings()
         if s.reduced_attitude not in ("lqi", "mpc"):
@@ -81,7 +84,9 @@ class FlightController:
         self.attitude = AttitudeController(airframe, s.attitude)
         self.mixer = Mixer(airframe)
         self.reduced = None  # the ReducedAttitudeController of the active failure configuration
-        self._prepared: dict[frozenset[int], ReducedAttitudeController] = {}  # designed at boot, by prepare()
+        if library is not None and (library.airframe is not airframe or library.settings != s):
+            raise ValueError("the controller library was designed for another airframe or other settings")
+        self.library = library or ControllerLibrary(airframe, s, self.dt)
         self._scheduled: tuple[object, object] = (None, None)  # (operating point, position gains) last scheduled
         self.time_s = 0.0
         self.yaw_setpoint = 0.0
@@ -100,26 +105,16 @@ class FlightController:
         failure in flight costs no design time (the relaxed hover and its linearisation took 2-3 ms, more than a
         real-time tick has): a failure then resets its prepared controller. In-process runs may skip this."""
         self._warm_up_flight()
-        for failed in ((1,), (2,), (3,), (4,), (1, 3), (2, 4)):
-            try:
-                ctrl = self._reduced_controller(frozenset(failed))
-            except HoverError:
-                continue
+        hover_force = np.array([0.0, 0.0, self.airframe.weight_n])
+        for ctrl in self.library.design_all():
             # Run the compiled per-tick code once per phase, so the first tick after a failure loads nothing.
-            hover_force = np.array([0.0, 0.0, self.airframe.weight_n])
             for phase in (Phase.SPIN_UP, Phase.REDUCED, Phase.REDUCED):
                 ctrl.step(np.eye(3), np.zeros(3), hover_force, phase)
-            self._prepared[frozenset(failed)] = ctrl
 
     def _reduced_controller(self, failed: frozenset[int]) -> ReducedAttitudeController:
-        """The reduced-attitude controller of a failure case: the one prepare() designed, reset, else one built now
-        (HoverError if the case has none); either is as just built."""
-        prepared = self._prepared.get(failed)
-        if prepared is not None:
-            prepared.reset()
-            return prepared
-        return build_reduced_attitude_controller(self.airframe, failed, self.settings, self.dt,
-                                                 kind=self.settings.reduced_attitude)
+        """The reduced-attitude controller of a failure case from the library, reset: as just built (HoverError if
+        the case has none)."""
+        return self.library.get(failed)
 
     def _warm_up_flight(self) -> None:
         """Fly a throwaway copy of this controller for a few ticks (take-off, hover, a rotor lost), so every

@@ -3,7 +3,8 @@
 A script is data (JSON-able), so a scenario written on the simulator's side can drive a flight controller in
 another process: each command runs at the first tick whose sim time is at or after its time, before that
 tick's step. Verbs: start_in_flight [x, y, z], report_failure [rotors...], goto [x, y, z], takeoff [altitude],
-land, arm, disarm.
+land, arm, disarm, hold (where the vehicle is), offboard_velocity [vx, vy, vz] (m/s, world), mission [speed,
+x1, y1, z1, x2, ...] (waypoints in m, world, flown at that horizontal speed in m/s).
 """
 
 from __future__ import annotations
@@ -17,8 +18,10 @@ import numpy as np
 from firmware_py.commander import CommandRefused
 from firmware_py.events import Event, EventKind
 from firmware_py.flight_controller import FlightController
+from firmware_py.navigator import NavItem, NavKind
 
-VERBS = ("start_in_flight", "report_failure", "goto", "takeoff", "land", "arm", "disarm")
+VERBS = ("start_in_flight", "report_failure", "goto", "takeoff", "land", "arm", "disarm", "hold",
+         "offboard_velocity", "mission")
 
 
 class ScriptError(ValueError):
@@ -34,6 +37,9 @@ class TimedCommand:
     def __post_init__(self) -> None:
         if self.verb not in VERBS:
             raise ScriptError(f"unknown command {self.verb!r}; known: {', '.join(VERBS)}")
+        n = len(self.args)
+        if self.verb == "mission" and (n < 4 or (n - 1) % 3):
+            raise ScriptError(f"mission needs a speed and whole waypoints (x, y, z), got {n} numbers")
 
 
 class CommandScript:
@@ -83,3 +89,11 @@ def _execute(fc: FlightController, cmd: TimedCommand) -> None:
         fc.arm()
     elif cmd.verb == "disarm":
         fc.disarm(force=bool(a and a[0]))
+    elif cmd.verb == "hold":
+        fc.hold()
+    elif cmd.verb == "offboard_velocity":
+        fc.offboard(None, np.array(a[:3]))
+    elif cmd.verb == "mission":
+        waypoints = [tuple(a[i:i + 3]) for i in range(1, len(a), 3)]
+        items = (NavItem(NavKind.SPEED, speed_m_s=a[0]), *(NavItem(NavKind.WAYPOINT, w) for w in waypoints))
+        fc.start_mission(items, takeoff_height_m=waypoints[0][2])

@@ -193,7 +193,7 @@ def test_a_failure_resets_the_controller_prepared_for_it_and_flies_as_one_design
     seen: list[FlightController] = []
     prepared = run_scenario("hover-loss-4", controller=controller,
                             on_controller=lambda fc: (fc.prepare(), seen.append(fc)))
-    assert seen[0].reduced is seen[0]._prepared[frozenset({4})]
+    assert seen[0].reduced is seen[0].library.designed[frozenset({4})]
     assert np.array_equal(prepared.log.data, designed.log.data)
 
 

@@ -9,14 +9,13 @@ import numpy as np
 
 from fcsim.flightlog import COLUMNS, INDEX, FlightLog
 from fcsim.physics import dynamics as dyn
-from fcsim.runner import _FLIPPED_COS, FLIGHT_AREA_M, _fill_row, _state_checks
+from fcsim.runner import FLIGHT_AREA_M, _fill_row, _state_checks
 
 
-def _plain_checks(s: np.ndarray) -> tuple[bool, bool, bool]:
-    """The checks as numpy states them: sum finite, position within the area, body z tilt."""
+def _plain_checks(s: np.ndarray) -> tuple[bool, bool]:
+    """The checks as numpy states them: sum finite, position within the area."""
     with np.errstate(over="ignore"):
-        return (not math.isfinite(float(s.sum())), bool(max(abs(s[0]), abs(s[1]), abs(s[2])) > FLIGHT_AREA_M),
-                bool(1 - 2 * (s[7] ** 2 + s[8] ** 2) < _FLIPPED_COS))
+        return (not math.isfinite(float(s.sum())), bool(max(abs(s[0]), abs(s[1]), abs(s[2])) > FLIGHT_AREA_M))
 
 
 def test_state_checks_agree_with_numpy_including_overflow() -> None:
@@ -41,13 +40,13 @@ def test_fill_row_writes_the_named_columns_in_place() -> None:
         log.next_row()
     state = np.arange(dyn.STATE_SIZE, dtype=float)
     lam = np.array([1.0, 0.5, 0.0, 1.0])
-    _fill_row(log.next_row(), 1.5, state, np.array([7.0, 8.0, 9.0]), lam, np.array([1.0, 2.0, 3.0, 4.0]),
+    _fill_row(log.next_row(), 1.5, state, np.array([7.0, 8.0, 9.0]), lam, 0.5, np.array([1.0, 2.0, 3.0, 4.0]),
               np.array([0.1, 0.2, 0.3]), np.array([0.4, 0.5, 0.6]), 2)
     assert len(log) == 1026
     row = dict(zip(COLUMNS, log.data[-1], strict=True))
     assert row["t"] == 1.5 and (row["x"], row["z"], row["y_ref"]) == (0.0, 2.0, 8.0)
     assert (row["vx"], row["qw"], row["r"]) == (3.0, 6.0, 12.0)
-    assert [row[f"F{i}"] for i in range(1, 5)] == [13.0, 7.0, 0.0, 16.0]
+    assert [row[f"F{i}"] for i in range(1, 5)] == [6.5, 3.5, 0.0, 8.0]  # state x lambda x thrust scale
     assert [row[f"cmd{i}"] for i in range(1, 5)] == [1.0, 2.0, 3.0, 4.0]
     assert [row[f"lam{i}"] for i in range(1, 5)] == lam.tolist()
     assert (row["n_z"], row["nbar_x"], row["config"]) == (0.3, 0.4, 2.0)

@@ -46,8 +46,18 @@ STARTUP_S = 30.0  # generous: two Python processes importing numpy, scipy, numba
 
 
 # --- processes of an instance, from /proc --------------------------------------------------------------------------
+def _network_namespace(pid: int | str) -> str | None:
+    try:
+        return os.readlink(f"/proc/{pid}/ns/net")
+    except OSError:
+        return None
+
+
 def _processes() -> Iterator[tuple[int, list[str]]]:
-    """(pid, argv) of every live process (zombies have exited: left out)."""
+    """(pid, argv) of every live process in this test's network namespace (zombies have exited: left out). A test
+    run in a namespace of its own (its own loopback and ports) does not see another run's instances of the same
+    numbers."""
+    mine = _network_namespace("self")
     for entry in os.scandir("/proc"):
         if not entry.name.isdigit():
             continue
@@ -57,6 +67,8 @@ def _processes() -> Iterator[tuple[int, list[str]]]:
             with open(f"/proc/{entry.name}/cmdline", "rb") as f:
                 raw = f.read()
         except OSError:
+            continue
+        if _network_namespace(entry.name) != mine:
             continue
         if stat[stat.rindex(b")") + 2 :][:1] in (b"Z", b"X") or not raw:
             continue

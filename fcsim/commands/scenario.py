@@ -30,7 +30,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--list", action="store_true", help="list the scenarios with their descriptions and exit")
     p.add_argument("--controller", choices=CONTROLLER_CHOICES, default="lqi",
                    help="reduced-attitude controller after a failure; both = lqi then mpc (default: lqi)")
-    p.add_argument("--vehicle", default="mueller2014", help="vehicle preset (default: mueller2014)")
+    p.add_argument("--vehicle", default="mueller2014",
+                   help="vehicle preset (mueller2014, paper_table2) or an airframe .toml path (default: mueller2014)")
     p.add_argument("--seed", type=int, default=0, help="random seed of the run (default: 0)")
     p.add_argument("--out", type=Path, default=None, metavar="DIR",
                    help="directory for the outputs (default: runs/<scenario>/)")
@@ -44,13 +45,14 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def check_vehicle(vehicle: str) -> None:
-    """Raise CommandError unless `vehicle` names a shipped preset."""
+    """Raise CommandError unless `vehicle` names a shipped preset or a valid airframe .toml file."""
     from fcsim.cli import CommandError
-    from firmware_py.airframe import available_airframes
+    from firmware_py.airframe import AirframeError, load_airframe
 
-    names = available_airframes()
-    if vehicle not in names:
-        raise CommandError(f"unknown vehicle {vehicle!r}; available: {', '.join(names)}")
+    try:
+        load_airframe(vehicle)
+    except AirframeError as exc:
+        raise CommandError(str(exc)) from None
 
 
 def list_text(scenarios: dict[str, Any]) -> str:

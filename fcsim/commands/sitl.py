@@ -12,6 +12,7 @@ from pathlib import Path
 ENVIRONMENT = {  # option -> the environment variable that gives its default (a command-line argument wins)
     "instance": "FCSIM_INSTANCE",
     "vehicle": "FCSIM_VEHICLE",
+    "plant": "FCSIM_PLANT",
     "controller": "FCSIM_CONTROLLER",
     "speed": "FCSIM_SPEED",
     "realtime": "FCSIM_REALTIME",
@@ -51,6 +52,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                        "containers); an argument on the command line wins.")
     p.add_argument("--vehicle", default=env_default("vehicle", "mueller2014"),
                    help="vehicle preset or .toml path (default mueller2014)" + _env_help("vehicle"))
+    p.add_argument("--plant", metavar="FILE.toml", default=env_default("plant", None),
+                   help="airframe the physics flies instead of --vehicle, which the flight controller keeps "
+                   "believing in (model mismatch: mass, inertia, motor lag, thrust_scale, cg_offset_m)"
+                   + _env_help("plant"))
     p.add_argument("--controller", choices=("lqi", "mpc"), default=env_default("controller", "lqi"),
                    help="reduced-attitude controller (default lqi)" + _env_help("controller"))
     p.add_argument("--speed", default=env_default("speed", "1"),
@@ -142,6 +147,9 @@ def _serve(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise CommandError(str(exc)) from None
     check_vehicle(args.vehicle)
+    if args.plant is not None:
+        check_vehicle(args.plant)
+        args.plant = str(Path(args.plant).resolve()) if Path(args.plant).suffix == ".toml" else args.plant
     if args.scenario and args.scenario not in SCENARIOS:
         raise CommandError(f"unknown scenario {args.scenario!r}; available: {', '.join(SCENARIOS)}")
     options = fc_options(args)
@@ -152,7 +160,8 @@ def _serve(args: argparse.Namespace) -> int:
     except SystemExit:
         raise CommandError("bad MAVLink option (see above)") from None
     config = InstanceConfig(args.instance, args.vehicle, args.controller, args.seed,
-                            "realtime" if args.realtime else "lockstep", args.speed, args.scenario, fc_args=options)
+                            "realtime" if args.realtime else "lockstep", args.speed, args.scenario, plant=args.plant,
+                            fc_args=options)
     with tempfile.TemporaryDirectory(prefix="fcsim-sitl-") as tmp:
         instance = Instance(config, Path(tmp))
         try:

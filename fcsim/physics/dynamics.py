@@ -7,7 +7,9 @@ the thrust each rotor's motor is producing before propeller effectiveness lambda
 Equations (physics.md section 2), world z up:
     m pdd = R e3 sum(lambda_i F_i) - m g e3 + f_contact + f_drag
     I wd + w x (I w + h_P) = tau,  h_P = Ipzz * sum(s_i Omega_i) e3 over rotors with a propeller
-    tau = (l(F2-F4), l(F3-F1), k_d(F1-F2+F3-F4) - gamma r) + tau_contact  (F_i already scaled by lambda_i)
+    tau = (l(F2-F4) - c_y sum F, l(F3-F1) + c_x sum F, k_d(F1-F2+F3-F4) - gamma r) + tau_contact
+where the thrust produced is F_i = lambda_i * thrust_scale * (rotor state i), and c is the centre of mass relative
+to the rotors' centre (Airframe.cg_offset_m; 0 and thrust_scale 1 for a vehicle as designed).
 Motor lag, exact: F <- c F + (1-c) F_cmd with c = exp(-dt/sigma). No wall-clock reads here.
 """
 
@@ -43,7 +45,9 @@ P, V, Q, W, F = slice(0, 3), slice(3, 6), slice(6, 10), slice(10, 13), slice(13,
 ) = range(15)
 K_INERTIA = 15  # 9 entries, row-major
 K_INERTIA_INV = 24  # 9 entries
-PARAM_SIZE = 33
+K_THRUST_SCALE = 33  # thrust per newton of command (Airframe.thrust_scale)
+K_CG = 34  # 3 entries: the centre of mass relative to the rotors' centre, m, body (Airframe.cg_offset_m)
+PARAM_SIZE = 37
 
 GROUND_STIFFNESS_N_M = 4000.0  # per foot
 GROUND_DAMPING_N_S_M = 40.0  # per foot
@@ -71,6 +75,8 @@ def pack_params(airframe: Airframe, drag_n_s_m: float = 0.0) -> np.ndarray:
     k[K_GRAVITY] = GRAVITY
     k[K_INERTIA : K_INERTIA + 9] = airframe.inertia_kg_m2.ravel()
     k[K_INERTIA_INV : K_INERTIA_INV + 9] = np.linalg.inv(airframe.inertia_kg_m2).ravel()
+    k[K_THRUST_SCALE] = airframe.thrust_scale
+    k[K_CG : K_CG + 3] = airframe.cg_offset_m
     return k
 
 
@@ -93,15 +99,17 @@ def rotation_matrix(q: np.ndarray) -> np.ndarray:
 
 @njit(cache=True)
 def foot_position_body(i: int, k: np.ndarray) -> tuple[float, float, float]:
-    """Foot i (under rotor i) in body axes, m (a tuple: no array allocated in the inner loops)."""
-    ell = k[K_ARM]
+    """Foot i (under rotor i) in body axes about the centre of mass, m (a tuple: no array allocated in the inner
+    loops)."""
+    ell, cx, cy, cz = k[K_ARM], k[K_CG], k[K_CG + 1], k[K_CG + 2]
+    z = -k[K_LEG] - cz
     if i == 0:
-        return ell, 0.0, -k[K_LEG]
+        return ell - cx, 0.0 - cy, z
     if i == 1:
-        return 0.0, ell, -k[K_LEG]
+        return 0.0 - cx, ell - cy, z
     if i == 2:
-        return -ell, 0.0, -k[K_LEG]
-    return 0.0, -ell, -k[K_LEG]
+        return -ell - cx, 0.0 - cy, z
+    return 0.0 - cx, -ell - cy, z
 
 
 @njit(cache=True)
@@ -120,10 +128,11 @@ def derivative(
     ell = k[K_ARM]
     kd = k[K_KD]
 
-    f1 = lam[0] * thrust[0]
-    f2 = lam[1] * thrust[1]
-    f3 = lam[2] * thrust[2]
-    f4 = lam[3] * thrust[3]
+    ks = k[K_THRUST_SCALE]
+    f1 = lam[0] * thrust[0] * ks
+    f2 = lam[1] * thrust[1] * ks
+    f3 = lam[2] * thrust[2] * ks
+    f4 = lam[3] * thrust[3] * ks
     total = f1 + f2 + f3 + f4
 
     # Propeller angular momentum (only rotors that still carry a propeller), signed speeds s = (-1, 1, -1, 1).
@@ -140,8 +149,9 @@ def derivative(
     force[2] -= m * k[K_GRAVITY]
 
     tau = np.zeros(3)
-    tau[0] = ell * (f2 - f4)
-    tau[1] = ell * (f3 - f1)
+    # Thrust acts at the rotors, r_i - c about the centre of mass c: tau_xy = sum (r_i - c) x F_i e3.
+    tau[0] = ell * (f2 - f4) - k[K_CG + 1] * total
+    tau[1] = ell * (f3 - f1) + k[K_CG] * total
     tau[2] = kd * (f1 - f2 + f3 - f4) - k[K_GAMMA] * wz
 
     # Ground contact: spring-damper feet with regularised Coulomb friction.

@@ -73,10 +73,14 @@ class GustProcess:
         """Wind velocity (m/s, world) for the next dt seconds."""
         if self.calm:
             return self._mean
-        w = self.wind
-        a = math.exp(-dt / w.gust_time_constant_s)
-        self.state = a * self.state + w.gust_std_m_s * math.sqrt(1 - a * a) * self._normals.next()
-        return self._mean + self.state
+        if dt != self._dt:  # the coefficients of a step of dt (a run steps by one period throughout)
+            w = self.wind
+            a = math.exp(-dt / w.gust_time_constant_s)
+            self._dt, self._a, self._b = dt, a, w.gust_std_m_s * math.sqrt(1 - a * a)
+        state = self.state
+        state *= self._a
+        state += self._b * self._normals.next()
+        return self._mean + state
 
     @property
     def calm(self) -> bool:
@@ -86,3 +90,4 @@ class GustProcess:
     def __post_init__(self) -> None:
         self._mean = np.asarray(self.wind.mean_m_s, dtype=float)
         self._normals = NormalDraws(self.rng, 3)
+        self._dt, self._a, self._b = math.nan, 0.0, 0.0

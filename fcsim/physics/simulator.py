@@ -89,10 +89,24 @@ class Simulator:
 
     def place_in_hover(self, position_m: tuple[float, float, float]) -> None:
         """Level, at rest, rotors at hover thrust (all rotors healthy)."""
+        self.place_in_flight(position_m)
+
+    def place_in_flight(self, position_m: tuple[float, float, float],
+                        velocity_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0),
+                        attitude: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0),
+                        rate_rad_s: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> None:
+        """In the air at position_m (m, world), moving at velocity_m_s (m/s, world), with attitude (unit quaternion
+        w, x, y, z, body -> world) and body rates (rad/s, body FLU); every rotor at the thrust that carries the
+        weight level (all rotors healthy)."""
+        q = np.asarray(attitude, dtype=float)
+        if q.shape != (4,) or abs(float(q @ q) - 1.0) > 1e-9:
+            raise ValueError(f"attitude must be a unit quaternion (w, x, y, z), got {attitude!r}")
         self.state[:] = 0.0
         self.state[0:3] = position_m
-        self.state[6] = 1.0
-        self.state[13:17] = self.airframe.weight_n / 4
+        self.state[3:6] = velocity_m_s
+        self.state[6:10] = q
+        self.state[10:13] = rate_rad_s
+        self.state[13:17] = self.airframe.weight_n / 4 / self.airframe.thrust_scale
         self._airborne = True
 
     # --- failures -----------------------------------------------------------------------------------------
@@ -150,8 +164,8 @@ class Simulator:
         return dyn.lowest_foot_height(self.state, self.params) <= 0.0
 
     def rotor_thrust_n(self) -> np.ndarray:
-        """Thrust each rotor produces now, after propeller effectiveness (N)."""
-        return self.state[13:17] * self.effectiveness
+        """Thrust each rotor produces now, after propeller effectiveness and the airframe's thrust scale (N)."""
+        return self.state[13:17] * self.effectiveness * self.airframe.thrust_scale
 
     def _readings(self, draws: np.ndarray, sigma: np.ndarray) -> np.ndarray:
         """dyn.sensor_readings of the current state, one new array laid out as dyn.READINGS; draws (15,) standard

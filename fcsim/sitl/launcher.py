@@ -18,7 +18,9 @@ from pathlib import Path
 
 from fcsim.flightlog import FlightLog
 from fcsim.physics.simulator import Touchdown
+from fcsim.scenarios import Scenario
 from fcsim.sitl.signals import stops_held
+from firmware_py.airframe import Airframe, airframe_toml
 from firmware_py.script import CommandScript
 from firmware_py.service import die_with_parent
 from firmware_py.transport import PortInUse, check_port_free, key, zenoh_port
@@ -39,7 +41,8 @@ class InstanceConfig:
     seed: int = 0
     mode: str = "lockstep"  # or "realtime"
     speed: str = "1"  # lockstep pacing: "1", "N", "max"
-    scenario: str | None = None  # None: the service (on the ground, until stopped)
+    scenario: str | Scenario | None = None  # a name of fcsim.scenarios.SCENARIOS or a Scenario; None: the service
+    plant: str | None = None  # an airframe .toml the physics flies instead of `vehicle` (a mismatched vehicle)
     pin: bool = False  # lockstep: run both processes on one core (see Instance.start)
     fc_args: tuple[str, ...] = ()  # more flight-controller process options (MAVLink: see firmware_py.process)
 
@@ -47,7 +50,8 @@ class InstanceConfig:
         i = self.instance
         return "\n".join([
             f"fcsim SITL instance {i}: {self.mode}" + (f", speed {self.speed}" if self.mode == "lockstep" else "")
-            + f"; vehicle {self.vehicle}, controller {self.controller}, seed {self.seed}",
+            + f"; vehicle {self.vehicle}" + (f" (flying {self.plant})" if self.plant else "")
+            + f", controller {self.controller}, seed {self.seed}",
             f"  zenoh    physics tcp/127.0.0.1:{zenoh_port(i, 'physics')}   "
             f"flight controller tcp/127.0.0.1:{zenoh_port(i, 'fc')}",
             "  keys     " + "  ".join(key(i, t) for t in ("sensors", "actuators", "faults", "events", "truth")),
@@ -101,13 +105,21 @@ class Instance:
         fc_cmd = [sys.executable, "-m", "firmware_py.process", *common, *c.fc_args]
         phys_cmd = [sys.executable, "-m", "fcsim.sitl.physics_process", *common, "--seed", str(c.seed),
                     "--speed", c.speed]
+        if c.plant:
+            phys_cmd += ["--plant", c.plant]
         if c.scenario:
-            from fcsim.scenarios import SCENARIOS, controller_commands
+            from fcsim.scenarios import SCENARIOS, controller_commands, scenario_to_json
 
+            scenario = SCENARIOS[c.scenario] if isinstance(c.scenario, str) else c.scenario
             script = self.workdir / f"instance{c.instance}_script.json"
-            script.write_text(CommandScript(controller_commands(SCENARIOS[c.scenario])).to_json())
+            script.write_text(CommandScript(controller_commands(scenario)).to_json())
             fc_cmd += ["--script", str(script)]
-            phys_cmd += ["--scenario", c.scenario]
+            if isinstance(c.scenario, str):
+                phys_cmd += ["--scenario", c.scenario]
+            else:
+                scenario_file = self.workdir / f"instance{c.instance}_scenario.json"
+                scenario_file.write_text(scenario_to_json(scenario))
+                phys_cmd += ["--scenario-file", str(scenario_file)]
         if self.log_out:
             phys_cmd += ["--log-out", str(self.log_out)]
         preexec = _die_with_parent(os.getpid())
@@ -184,14 +196,21 @@ class Instance:
         return {name: p.pid for name, p in self.procs.items()}
 
 
-def run_in_processes(scenario: str, *, controller: str = "lqi", vehicle: str = "mueller2014", seed: int = 0,
-                     instance: int = 0, speed: str = "max", stderr=None, mavlink: bool = False):
-    """Fly a scenario through the two SITL processes in lockstep; returns a fcsim.runner.RunResult."""
+def run_in_processes(scenario: str | Scenario, *, controller: str = "lqi", vehicle: str = "mueller2014",
+                     seed: int = 0, instance: int = 0, speed: str = "max", stderr=None, mavlink: bool = False,
+                     plant: Airframe | None = None):
+    """Fly a scenario (a name or a Scenario) through the two SITL processes in lockstep; returns a
+    fcsim.runner.RunResult. plant: the vehicle the physics flies, if not `vehicle` (the flight controller's)."""
     from fcsim.runner import RunOutcome, RunResult
 
     with tempfile.TemporaryDirectory(prefix="fcsim-sitl-") as tmp:
         log_path = Path(tmp) / "flight.npz"
+        plant_file = None
+        if plant is not None:
+            plant_file = Path(tmp) / "plant.toml"
+            plant_file.write_text(airframe_toml(plant))
         config = InstanceConfig(instance, vehicle, controller, seed, "lockstep", speed, scenario,
+                                plant=str(plant_file) if plant_file else None,
                                 fc_args=() if mavlink else ("--no-mavlink",))
         inst = Instance(config, Path(tmp), log_out=log_path, stderr=stderr)
         started = time.perf_counter()
@@ -206,4 +225,5 @@ def run_in_processes(scenario: str, *, controller: str = "lqi", vehicle: str = "
     meta = log.metadata
     touchdowns = [Touchdown(**{**t, "attitude": tuple(t["attitude"])}) for t in meta.get("touchdowns", [])]
     wall = float(meta.get("loop_wall_s", time.perf_counter() - started))
-    return RunResult(scenario, vehicle, controller, seed, log, touchdowns, RunOutcome[meta["outcome"]], wall)
+    name = scenario if isinstance(scenario, str) else scenario.name
+    return RunResult(name, vehicle, controller, seed, log, touchdowns, RunOutcome[meta["outcome"]], wall)

@@ -25,7 +25,7 @@ import numpy as np
 
 from fcsim.flightlog import WorldEvent
 from fcsim.runner import CONTROL_PERIOD_S, ScenarioWorld
-from fcsim.scenarios import SCENARIOS, service_scenario
+from fcsim.scenarios import SCENARIOS, scenario_from_json, service_scenario
 from fcsim.sitl.pacing import Pacer, parse_speed
 from firmware_py import wire
 from firmware_py.airframe import AirframeError, load_airframe
@@ -66,13 +66,16 @@ class PhysicsProcess:
     def __init__(self, args: argparse.Namespace) -> None:
         self.args = args
         self.instance = args.instance
-        airframe = load_airframe(args.vehicle)
-        self.scenario = SCENARIOS[args.scenario] if args.scenario else service_scenario()
+        airframe = load_airframe(args.plant or args.vehicle)
+        if args.scenario_file:
+            self.scenario = scenario_from_json(Path(args.scenario_file).read_text())
+        else:
+            self.scenario = SCENARIOS[args.scenario] if args.scenario else service_scenario()
         _warm_up(airframe)
         self.world = ScenarioWorld(self.scenario, airframe, args.seed, args.controller)
         settle_memory()
         # The service runs until stopped: keep no flight log unless one was asked for.
-        self.world.record = bool(args.scenario or args.log_out)
+        self.world.record = bool(args.scenario or args.scenario_file or args.log_out)
         self.session = instance_session(args.instance, "physics", lockstep=args.mode == "lockstep")
         self.put_sensors = publisher(self.session, key(args.instance, "sensors"))
         self.actuators = FrameInbox(self.session, key(args.instance, "actuators"))
@@ -261,6 +264,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--controller", default="lqi", help="recorded in the log's metadata")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--scenario", help="fly this scenario's physics side (default: the service, from the ground)")
+    p.add_argument("--scenario-file", help="fly the scenario of this JSON file (fcsim.scenarios.scenario_to_json)")
+    p.add_argument("--plant", help="airframe .toml the physics flies instead of --vehicle (the flight controller's "
+                   "vehicle): a mismatched true vehicle")
     p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
     p.add_argument("--speed", type=parse_speed, default=math.inf, help="lockstep pacing: 1, N or max")
     p.add_argument("--log-out", help="write the flight log (.npz, exact) here at the end")
@@ -274,14 +280,15 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         proc = PhysicsProcess(args)
-    except (AirframeError, KeyError, PortInUse) as exc:
+    except (AirframeError, KeyError, PortInUse, OSError, ValueError) as exc:
         log(f"error: {exc}")
         return 2
 
     return serve(
         proc,
         args.mode,
-        f"instance {args.instance}: {args.mode}, vehicle {args.vehicle}, scenario {proc.scenario.name}",
+        f"instance {args.instance}: {args.mode}, vehicle {args.vehicle}"
+        + (f" (flying {args.plant})" if args.plant else "") + f", scenario {proc.scenario.name}",
         log,
     )
 

@@ -1,17 +1,20 @@
-"""LQI design for the reduced-attitude loop (python-control), Q by Bryson's rule, R = I.
+"""LQI design for the reduced-attitude loop, Q by Bryson's rule, R = I.
 
 The design model is the reduced-attitude linearisation with motor-lag states and integrators on the primary-axis
 errors (Case I: n_x and n_y; Case II: n_x only — with one input, integrating n_y as well is not stabilisable),
 discretised with a zero-order hold at the controller period.
+
+The discrete Riccati equation is solved by scipy.linalg (the same computation python-control's dlqr makes without
+slycot, to the bit; test_linearize checks it against control.dlqr): importing python-control (and scipy.signal)
+costs about a second, more than a whole flight.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-import control
 import numpy as np
-from scipy.signal import cont2discrete
+from scipy.linalg import expm, solve, solve_discrete_are
 
 
 @dataclass(frozen=True)
@@ -40,11 +43,16 @@ def bryson_weights(
 def discretise(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """Zero-order-hold discretisation of x_dot = A x + B u at period dt (s)."""
     n, m = B.shape
-    Ad, Bd, *_ = cont2discrete((A, B, np.eye(n), np.zeros((n, m))), dt, method="zoh")
-    return np.ascontiguousarray(Ad), np.ascontiguousarray(Bd)
+    block = np.vstack((np.hstack((A, B)), np.zeros((m, n + m))))  # exp([[A, B], [0, 0]] dt) = [[Ad, Bd], [0, I]]
+    ms = expm(dt * block)[:n, :]
+    return np.ascontiguousarray(ms[:, :n]), np.ascontiguousarray(ms[:, n:])
 
 
 def design_lqi(Ad: np.ndarray, Bd: np.ndarray, Q: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Discrete LQR gain K (u = -K x) and the Riccati solution P (terminal cost for the MPC)."""
-    K, P, _ = control.dlqr(Ad, Bd, Q, R)
+    A, B = np.array(Ad, ndmin=2, dtype=float), np.array(Bd, ndmin=2, dtype=float)
+    Q, R = np.array(Q, ndmin=2, dtype=float), np.array(R, ndmin=2, dtype=float)
+    cross = np.zeros((Q.shape[0], R.shape[1]))
+    P = solve_discrete_are(A, B, Q, R, e=None, s=cross)
+    K = solve(B.T @ P @ B + R, B.T @ P @ A + cross.T)
     return np.ascontiguousarray(K), np.ascontiguousarray(P)

@@ -441,3 +441,51 @@ def build_reduced_attitude_controller(
     """The controller for a failure case (raises HoverError if no relaxed hover exists)."""
     hover = solve_relaxed_hover(airframe, sorted(failed), rho=settings.rho)
     return ReducedAttitudeController(airframe, hover, dt, kind)
+
+
+class ControllerLibrary:
+    """The reduced-attitude controllers of one airframe and one set of settings: each failure case designed once,
+    on first use (or all at once by `design_all`), and handed out reset, as just built.
+
+    A flight controller keeps one; flights that follow each other with the same airframe and settings (the cases of
+    a campaign) may share one, so no flight pays the design time (0.1-0.5 s a case on these machines). Flights
+    never run at once on one library: a controller handed out belongs to the flight that asked last.
+    """
+
+    SURVIVABLE = ((1,), (2,), (3,), (4,), (1, 3), (2, 4))  # the failure cases with a relaxed hover in principle
+
+    def __init__(self, airframe: Airframe, settings, dt: float) -> None:
+        self.airframe = airframe
+        self.settings = settings
+        self.dt = dt
+        self._designed: dict[frozenset[int], ReducedAttitudeController | HoverError] = {}
+
+    @property
+    def designed(self) -> dict[frozenset[int], ReducedAttitudeController]:
+        """The controllers designed so far, by failure case (a copy; none is reset by reading it)."""
+        return {k: v for k, v in self._designed.items() if isinstance(v, ReducedAttitudeController)}
+
+    def get(self, failed: frozenset[int]) -> ReducedAttitudeController:
+        """The controller of a failure case, reset (HoverError if the case has no relaxed hover)."""
+        found = self._designed.get(failed)
+        if found is None:
+            try:
+                found = build_reduced_attitude_controller(self.airframe, failed, self.settings, self.dt,
+                                                          kind=self.settings.reduced_attitude)
+            except HoverError as exc:
+                found = exc
+            self._designed[failed] = found
+        if isinstance(found, HoverError):
+            raise found
+        found.reset()
+        return found
+
+    def design_all(self) -> list[ReducedAttitudeController]:
+        """Design every survivable case now (boot time); returns the controllers of those that have one."""
+        out = []
+        for failed in self.SURVIVABLE:
+            try:
+                out.append(self.get(frozenset(failed)))
+            except HoverError:
+                continue
+        return out
