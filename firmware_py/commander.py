@@ -372,7 +372,11 @@ class Commander:
         if low and stopped:
             if self._landed_since is None:
                 self._landed_since = time_s
-            elif time_s - self._landed_since >= s.landed_time_s:
+            # A vehicle that stops its rotors at touchdown (flying on fewer rotors) lands the moment its descent is
+            # arrested: spinning, it hops off the ground within ~0.1 s, and landing at the top of the hop would drop
+            # it from there (seen in campaigns: 1.1-1.5 m/s touchdowns).
+            dwell = 0.0 if self.stop_rotors_at_touchdown else s.landed_time_s
+            if time_s - self._landed_since >= dwell:
                 self._landed(time_s)
         else:
             self._landed_since = None

@@ -121,6 +121,12 @@ class FailureDetector:
             self._alive = np.array([(i + 1) not in known_lost for i in range(4)])
         return self._alive
 
+    def set_thrust_efficiency(self, efficiency: float) -> None:
+        """The flight controller's estimate of the thrust the rotors give per newton commanded, against the model
+        (firmware_py.control.thrust_efficiency): the measured thrust is read as mass / efficiency times the
+        specific force, so a vehicle heavier than its model shows no missing thrust."""
+        self._constants[4] = self.a.mass_kg / efficiency
+
     def reset(self) -> None:
         self._have_prev = False
         self.missing[:] = 0.0

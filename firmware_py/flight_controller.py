@@ -33,6 +33,7 @@ from firmware_py.control.attitude import (
 from firmware_py.control.hover import HoverError
 from firmware_py.control.position import PositionController, PositionGains
 from firmware_py.control.reduced_attitude import ControllerLibrary, ReducedAttitudeController
+from firmware_py.control.thrust_efficiency import ThrustEfficiency
 from firmware_py.events import Event, EventKind
 from firmware_py.failure_detector import FailureDetector
 from firmware_py.frames import ActuatorFrame, SensorFrame
@@ -97,6 +98,7 @@ class FlightController:
         self.n_bar = np.array([0.0, 0.0, 1.0])
         self.events: list[Event] = []  # reported since the driver last took them (it clears the list)
         self.detector = FailureDetector(airframe, self.dt) if s.detect_failures else None
+        self.efficiency = ThrustEfficiency(airframe, self.dt)  # thrust the rotors give / what the model expects
         self._judged: SensorFrame | None = None  # the last answer's sensor frame, for after_answer's detector
         self._scheduled_rate: float | None = None  # the last answer's spin rate (rad/s), for its schedule
 
@@ -220,8 +222,10 @@ class FlightController:
         cmdr.stop_rotors_at_touchdown = self.supervisor.configuration is not Configuration.NOMINAL
         cmdr.update(sensor.time_s, self.dt, pos, vel)
         self._drain_messages()
-        if not cmdr.flying and self.detector is not None:
-            self.detector.reset()
+        if not cmdr.flying:
+            self.efficiency.reset()
+            if self.detector is not None:
+                self.detector.reset()
         if cmdr.mode is FlightMode.DISARMED:
             return self._output(sensor.seq, np.zeros(4), armed=False)
         if cmdr.mode is FlightMode.IDLE:
@@ -233,7 +237,8 @@ class FlightController:
         attitude_target = cmdr.attitude_target
         if attitude_target is None:
             self.position.limit_speed(cmdr.speed_limit_m_s())
-            force = self.position.force(pos, vel, cmdr.target, self.dt, self.airframe.mass_kg, cmdr.velocity_ff)
+            mass = self.airframe.mass_kg / self.efficiency.value  # the mass the rotors' thrust really carries
+            force = self.position.force(pos, vel, cmdr.target, self.dt, mass, cmdr.velocity_ff)
             yaw = self.yaw_setpoint
         else:  # the position loop rests (its integrator kept) while an attitude target is flown
             force, yaw = self._attitude_target_force(attitude_target)
@@ -252,18 +257,26 @@ class FlightController:
 
     def after_answer(self) -> None:
         """The last answer's follow-up, which its command does not wait for: the position loop's schedule for the
-        spin rate of that tick (it sets the next tick's gains), then the failure detector's judgement of that
-        tick's IMU (a rotor found lost reconfigures the controllers from the next tick on; events go to
-        `events` as ever) and the command it predicts the rotors from."""
+        spin rate of that tick (it sets the next tick's gains), the thrust-efficiency estimate from that tick's
+        accelerometer, then the failure detector's judgement of that tick's IMU (a rotor found lost reconfigures
+        the controllers from the next tick on; events go to `events` as ever), and the command both predict the
+        rotors from."""
         if self._scheduled_rate is not None:
             self._schedule_position_loop(self._scheduled_rate)
             self._scheduled_rate = None
-        if self.detector is None:
-            return
-        if self._judged is not None:
-            self._detect(self._judged)
-            self._judged = None
-        self.detector.command(self.last_command)
+        sensor, self._judged = self._judged, None
+        if sensor is not None:
+            clear = sensor.position_m[2] > self.commander.ground_z_m + self.settings.detection_min_height_m
+            # Also after a failure, once known: the lost rotors are then commanded to 0 and the ratio is the
+            # vehicle's again (the few ticks before a detection barely move a 0.5 s estimate).
+            flown = self.supervisor.configuration is not Configuration.UNCONTROLLABLE
+            self.efficiency.update(float(sensor.specific_force_m_s2[2]), clear and flown)
+            if self.detector is not None:
+                self.detector.set_thrust_efficiency(self.efficiency.value)
+                self._detect(sensor)
+        self.efficiency.command(self.last_command)
+        if self.detector is not None:
+            self.detector.command(self.last_command)
 
     def _detect(self, sensor: SensorFrame) -> None:
         s, sup = self.settings, self.supervisor

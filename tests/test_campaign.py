@@ -65,7 +65,6 @@ BAD_SPECS = [
     (spec_text(rotors='rotors = ["4"]\nspeed_m_s = [-1.0]'), "[axes] speed_m_s: -1.0 is outside 0..20 m/s"),
     (spec_text(scenario='scenario = "takeoff"', rotors='rotors = ["4"]\nspeed_m_s = [1.0]'),
      "[axes] speed_m_s: the base flight 'takeoff' does not take it"),
-    (spec_text(height_m="height_m = [0.5]", rotors='rotors = ["4"]\nclimb_m_s = [2.0]'), "starts at -1.50 m"),
     ("[campaign\nname = 1", "not valid TOML"),
 ]
 
@@ -172,7 +171,8 @@ def test_the_flown_vehicle_is_the_mismatched_one(mismatched_cases) -> None:
 
 
 def _row(i: int) -> dict:
-    return {"case_id": f"c{i}", **{a.name: a.default if a.default is not None else 0 for a in AXES},
+    return {"case_id": f"c{i}", "duration_s": 10.0, "hold_s": 4.0,
+            **{a.name: a.default if a.default is not None else 0 for a in AXES},
             "scenario": "hover", "rotors": "4", "failure_time_s": 1.0, "speed_m_s": 0.0, "climb_m_s": 0.0, "seed": i,
             "survived": bool(i % 2), "outcome": "LANDED", "max_deviation_m": 0.1 * i, "hold_error_m": math.nan,
             "false_alarms": 0, "flips": 0, "error": "", "wall_s": 0.2, "fcsim_version": "x"}
@@ -219,3 +219,11 @@ def test_a_scenario_axis_sweeps_flight_phases() -> None:
         parse_spec(spec_text(rotors='rotors = ["4"]\nscenario = ["takeoff", "landing"]\nclimb_m_s = [1.0]'))
     with pytest.raises(SpecError, match=r"\[axes\] scenario: 'hoover' is not a base flight"):
         parse_spec(spec_text(rotors='rotors = ["4"]\nscenario = ["hover", "hoover"]'))
+
+
+def test_a_climb_from_low_fails_as_soon_as_it_can_have_climbed_there() -> None:
+    """Climbing at 2 m/s to a failure at 0.5 m: it cannot have flown 1 s below 0.3 m, so it fails after 0.1 s."""
+    case = expand(parse_spec(spec_text(height_m="height_m = [0.5]", rotors='rotors = ["4"]\nclimb_m_s = [2.0]')))[0]
+    assert case.failure_time_s == 0.1
+    plan = plan_flight(case, load_airframe("mueller2014"))
+    assert plan.scenario.start_position[2] == pytest.approx(0.3)

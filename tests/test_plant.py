@@ -118,8 +118,8 @@ def test_the_lqi_design_equals_python_control() -> None:
 
 
 def test_fcsim_sitl_flies_the_plant_it_is_given(tmp_path: Path) -> None:
-    """`fcsim sitl --plant FILE` flies a heavier vehicle than the flight controller's: the hover thrust it needs
-    shows in the log (about 20 % above the model's weight)."""
+    """`fcsim sitl --plant FILE` flies a heavier vehicle than the flight controller's: the thrust the physics
+    produced is what 0.6 kg needs (m (g + a_z), a_z the mean vertical acceleration), 20 % above the model's 0.5 kg."""
     from fcsim.flightlog import FlightLog
     from fcsim.sitl.launcher import run_in_processes
     from fcsim.testing import free_instance
@@ -127,9 +127,11 @@ def test_fcsim_sitl_flies_the_plant_it_is_given(tmp_path: Path) -> None:
     heavy = load_airframe("mueller2014").with_changes(mass_kg=0.6)
     result = run_in_processes("hover-loss-4", instance=free_instance(), plant=heavy)
     log: FlightLog = result.log
-    before = (log["t"] > 0.5) & (log["t"] < 1.0)
+    before = np.nonzero((log["t"] >= 0.5) & (log["t"] <= 0.998))[0]  # before the failure at 1 s
     thrust = float(log.columns("F1", "F2", "F3", "F4")[before].sum(axis=1).mean())
-    assert thrust == pytest.approx(0.6 * 9.81, rel=0.02)
+    climb = (log["vz"][before[-1] + 1] - log["vz"][before[0]]) / (log["t"][before[-1] + 1] - log["t"][before[0]])
+    assert thrust == pytest.approx(0.6 * (GRAVITY + climb), rel=0.01)
+    assert thrust / (0.5 * GRAVITY) > 1.15
     plant = tmp_path / "heavy.toml"
     plant.write_text(airframe_toml(heavy))
     bad = subprocess.run([sys.executable, "-m", "fcsim.cli", "sitl", "--plant", str(tmp_path / "none.toml")],

@@ -322,7 +322,8 @@ def test_launcher_names_a_killed_flight_controller_at_once(instances, tmp_path):
     # noticed the silence by itself (PEER_TIMEOUT_S, exit status 3).
     assert inst.procs["physics"].returncode == 0, errlog.read_text()[-6000:]  # with its stacks if it hung
     assert took < 3.0
-    assert not instance_pids(n)
+    # The MAVLink endpoint of the SIGKILLed flight controller ends by itself once its relay socket closes.
+    wait_gone(n, 10.0)
 
 
 @pytest.mark.parametrize(("instance", "signame", "to_group"), [(27, "SIGINT", True), (28, "SIGTERM", False)])

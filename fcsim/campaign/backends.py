@@ -35,7 +35,7 @@ FIRST_PROCESS_INSTANCE = 100  # --processes: worker SITL instances from here up 
 def error_row(case: Case, reason: str) -> dict:
     from fcsim import __version__
 
-    return {"case_id": case.case_id, **case.axis_values(), **error_scores(reason), "wall_s": 0.0,
+    return {"case_id": case.case_id, **case.as_dict(), **error_scores(reason), "wall_s": 0.0,
             "fcsim_version": __version__}
 
 

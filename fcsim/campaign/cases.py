@@ -10,7 +10,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass, fields
 
 from fcsim.campaign.axes import AXES
 
@@ -79,7 +79,3 @@ def significant(value: float, digits: int = 6) -> float:
         return value
     return round(value, digits - 1 - int(math.floor(math.log10(abs(value)))))
 
-
-def normalised(case: Case) -> Case:
-    """The case as it is flown: with an upset the failure is at the first tick (failure_time_s 0)."""
-    return replace(case, failure_time_s=0.0) if case.upset and case.failure_time_s != 0.0 else case

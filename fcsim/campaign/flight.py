@@ -76,12 +76,13 @@ def fly(case: Case, processes: bool = False, instance: int | None = None) -> tup
 
 
 def fly_case(case: Case, processes: bool = False, instance: int | None = None) -> dict:
-    """The results row of a case: case_id, every axis value, its scores, wall_s; a case that cannot be flown gets
+    """The results row of a case: case_id, its parameters (duration, hold, every axis), its scores, wall_s, the
+    version; a case that cannot be flown gets
     outcome ERROR and the reason in `error` (never an exception)."""
     from fcsim import __version__
 
     started = time.perf_counter()
-    row: dict = {"case_id": case.case_id, **case.axis_values()}
+    row: dict = {"case_id": case.case_id, **case.as_dict()}  # Case.from_dict(row) is the case again
     try:
         _, scores = fly(case, processes, instance)
         row.update(scores, error="")

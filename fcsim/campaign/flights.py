@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -174,6 +174,18 @@ class FlightPlan:
     announced: bool
     failure_time_s: float
     land_time_s: float
+
+
+def as_flown(case: Case) -> Case:
+    """The case as it is flown: with an upset the failure is at the first tick (failure_time_s 0); a steady climb
+    that would have started below LOWEST_START_M fails sooner, as soon as it can have climbed to height_m."""
+    if case.upset:
+        return replace(case, failure_time_s=0.0) if case.failure_time_s != 0.0 else case
+    if BASE_FLIGHTS[case.scenario].start is _steady and case.climb_m_s > 0.0:
+        latest = math.floor(1e3 * (case.height_m - LOWEST_START_M) / case.climb_m_s) / 1e3
+        if case.failure_time_s > latest:
+            return replace(case, failure_time_s=latest)
+    return case
 
 
 def plant_of(model: Airframe, case: Case) -> Airframe:

@@ -31,8 +31,8 @@ from pathlib import Path
 import numpy as np
 
 from fcsim.campaign.axes import AXES, AXIS, Axis, ValueKind
-from fcsim.campaign.cases import Case, normalised, significant
-from fcsim.campaign.flights import BASE_FLIGHTS, STATE_AXES, plan_flight, with_defaults
+from fcsim.campaign.cases import Case, significant
+from fcsim.campaign.flights import BASE_FLIGHTS, STATE_AXES, as_flown, plan_flight, with_defaults
 
 CAMPAIGN_KEYS = {"name": True, "scenario": True, "duration_s": True, "seed": True, "samples": False,
                  "sampler": False, "hold_s": False}  # key -> required
@@ -212,7 +212,7 @@ def expand(spec: Spec) -> list[Case]:
         # Flight-state axes the case's base flight does not take keep their defaults.
         taken = {k: v for k, v in point.items() if k not in STATE_AXES or k in base.uses}
         values = with_defaults(base, {**defaults, **taken, "scenario": base.name})
-        case = normalised(Case(**fixed, **values))
+        case = as_flown(Case(**fixed, **values))
         if case not in seen:
             seen.add(case)
             cases.append(case)

@@ -33,7 +33,8 @@ _AXIS_TYPES = {ValueKind.TEXT: "string", ValueKind.NUMBER: "float64", ValueKind.
 
 def columns() -> list[tuple[str, str]]:
     """(name, Arrow type) of every column of the results table, in order."""
-    return [("case_id", "string"), *((a.name, _AXIS_TYPES[a.kind]) for a in AXES), *SCORE_COLUMNS]
+    return [("case_id", "string"), ("duration_s", "float64"), ("hold_s", "float64"),
+            *((a.name, _AXIS_TYPES[a.kind]) for a in AXES), *SCORE_COLUMNS]
 
 
 def schema():

@@ -50,6 +50,10 @@ class ReducedAttitudeTuning:
     max_tilt_rate_rad_s: float = 8.0  # slew limit of the desired thrust direction
     time_scale_separation: float = 2.5  # inner-loop decay rate / outer-loop natural frequency, at least
     max_gain: float = 1e3  # design points whose LQI gain exceeds this (N per state unit) are left out
+    # The gains are designed for motors this many times slower than the airframe says: robust to slower motors (a
+    # campaign over motor lag: with 1.5, a rotor lost with 22.5 ms motors and +-20 % mass survives as with 15 ms;
+    # with 1 it crashed), at no cost on the paper's scenario (MSE3 within 0.002 m^2). docs/controllers.md.
+    design_lag_scale: float = 1.5
 
 
 @njit(cache=True)
@@ -263,6 +267,7 @@ class ReducedAttitudeController:
         self.dt = dt
         self.kind = kind
         self.tuning = t = tuning or ReducedAttitudeTuning()
+        self.design_lag_s = airframe.motor_time_constant_s * t.design_lag_scale  # the motor lag the gains assume
         self.model = model = linearize(airframe, hover, method="exact")
         self.switch_on_rate_rad_s = r_on = switch_on_rate(airframe, hover, t.schedule)
         pair = np.array(sorted(i - 1 for i in hover.pair), dtype=np.int64)
@@ -306,7 +311,7 @@ class ReducedAttitudeController:
         design stabilisable (n_x for rotors 2,4 lost, n_y for 1,3 — physics.md on Eq 27)."""
         if self.hover.opposite is not None:
             return [2, 3]
-        A, B = with_motor_lag(model, self.airframe.motor_time_constant_s)
+        A, B = with_motor_lag(model, self.design_lag_s)
         for j in (2, 3):
             if is_stabilisable(*with_integrators(A, B, [j])):
                 return [j]
@@ -341,7 +346,7 @@ class ReducedAttitudeController:
         except HoverError:  # no quasi-equilibrium near the rate where c̄ = 0 (full inertia tensors)
             return None
         model = linearize(a, point, method="exact")
-        A_aug, B_aug = _augment(model, running, T, integrated, a.motor_time_constant_s)
+        A_aug, B_aug = _augment(model, running, T, integrated, self.design_lag_s)
         Q, R = bryson_weights(2, 2, len(running), len(integrated), T.shape[1], t.bryson)
         Ad, Bd = discretise(A_aug, B_aug, dt)
         try:
