@@ -35,6 +35,10 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 os.environ.setdefault("MPLBACKEND", "Agg")
 
+from firmware_py.numerics import pin_blas_kernels
+
+pin_blas_kernels()
+
 import argparse
 import datetime as _dt
 import json

@@ -7,10 +7,15 @@ import os
 import sys
 from collections.abc import Sequence
 
-# Small-matrix BLAS calls are 10-20x slower at the tail with threads on 2 cores (environment.md).
+from firmware_py.numerics import pin_blas_kernels  # noqa: E402 (no numpy behind it)
+
+# Small-matrix BLAS calls are 10-20x slower at the tail with threads on 2 cores (docs/environment.md), and the
+# kernels are pinned so that a flight is the same on every machine (firmware_py/numerics.py). Before numpy loads;
+# the SITL processes inherit the environment.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("MPLBACKEND", "Agg")
+pin_blas_kernels()
 
 
 class CommandError(Exception):

@@ -22,7 +22,12 @@ scheme repeats itself after 40 instances (the API port 14540 + N is instance N -
 and instance 10's API port is the GCS port 14550), so numbers within 11..39 never meet each other's ports.
 """
 
+# ruff: noqa: E402  (the BLAS kernels are pinned before numpy is imported)
 from __future__ import annotations
+
+from firmware_py.numerics import pin_blas_kernels
+
+pin_blas_kernels()  # a test's flights are then the same on every machine
 
 import contextlib
 import os
