@@ -28,8 +28,10 @@ test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest
 
+# ruff, the layering contracts (pyproject.toml [tool.importlinter]; the suite checks them too), the Dockerfile.
 lint: $(STAMP)
 	$(BIN)/ruff check .
+	$(BIN)/lint-imports
 	$(BIN)/hadolint docker/Dockerfile
 
 # Docker end-to-end (docker/test.sh): starts a daemon if none runs, builds a local base image and the image,

@@ -9,7 +9,7 @@ gives the restoring torque
 
 Hence I theta'' = -(m g d^2 / (4 l_w)) theta, the period is T = 2 pi sqrt(4 I l_w / (m g d^2)), and
 
-    I = m g d^2 T^2 / (16 pi^2 l_w)                                   (physics.md section 5, Eq 33 corrected)
+    I = m g d^2 T^2 / (16 pi^2 l_w)                                   (docs/model.md: Eq 33 corrected)
 
 The paper prints I = m g d^2 T^2 / (4 pi^2 l_w), 4x larger: that form holds only when d is the distance
 from the axis to each wire (half the separation), not the separation between the wires.
@@ -26,7 +26,7 @@ import math
 import numbers
 from collections.abc import Iterable
 
-STANDARD_GRAVITY_M_S2 = 9.81
+from firmware_py.airframe import GRAVITY
 
 # The paper's figures for its own quadrotor (kg m^2): bifilar measurement and CAD estimate.
 PAPER_MEASURED_KG_M2 = {"roll_pitch": 0.0094, "yaw": 0.0175}
@@ -47,7 +47,7 @@ def bifilar_inertia(
     wire_separation_m: float,
     wire_length_m: float,
     period_s: float,
-    g: float = STANDARD_GRAVITY_M_S2,
+    g: float = GRAVITY,
 ) -> float:
     """Moment of inertia (kg m^2) about the vertical axis midway between the wires.
 
@@ -68,7 +68,7 @@ def paper_printed_inertia(
     wire_separation_m: float,
     wire_length_m: float,
     period_s: float,
-    g: float = STANDARD_GRAVITY_M_S2,
+    g: float = GRAVITY,
 ) -> float:
     """The paper's printed Eq 33, m g d^2 T^2 / (4 pi^2 l_w) with d the wire separation (kg m^2).
 
@@ -82,7 +82,7 @@ def bifilar_period(
     mass_kg: float,
     wire_separation_m: float,
     wire_length_m: float,
-    g: float = STANDARD_GRAVITY_M_S2,
+    g: float = GRAVITY,
 ) -> float:
     """Small-amplitude period (s) of a bifilar pendulum: the inverse of `bifilar_inertia`."""
     inertia = positive_finite("inertia_kg_m2", inertia_kg_m2)

@@ -7,6 +7,7 @@ import os
 import sys
 from collections.abc import Sequence
 
+from fcsim.commands.common import CommandError
 from firmware_py.numerics import pin_blas_kernels  # noqa: E402 (no numpy behind it)
 
 # Small-matrix BLAS calls are 10-20x slower at the tail with threads on 2 cores (docs/environment.md), and the
@@ -16,10 +17,6 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("MPLBACKEND", "Agg")
 pin_blas_kernels()
-
-
-class CommandError(Exception):
-    """A user-facing error: printed as one line, exit status 2."""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -58,8 +55,4 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    # `python -m fcsim.cli`: run the imported module's main, so that the CommandError the subcommands raise
-    # (from fcsim.cli) is the class caught here, not a second copy defined in __main__.
-    from fcsim.cli import main as cli_main
-
-    sys.exit(cli_main())
+    sys.exit(main())

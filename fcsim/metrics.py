@@ -1,4 +1,4 @@
-"""Scoring a flight the way the paper's scenario is scored (physics.md section 7).
+"""Scoring a flight the way the paper's scenario is scored (docs/scoring.md).
 
 The log is recorded at the controller rate (500 Hz); the score samples it at exactly `rate_hz` (100 Hz) on
 t_start <= t <= t_end (0..25 s: 2501 samples) and compares the true position with the raw step references
@@ -214,7 +214,7 @@ def score(
     natural_frequency_rad_s: float = DEFAULT_NATURAL_FREQUENCY_RAD_S,
     damping: float = DEFAULT_DAMPING,
 ) -> Scores:
-    """Score a flight (physics.md section 7): sample at rate_hz (Hz) on t_start <= t <= t_end (s).
+    """Score a flight (docs/scoring.md): sample at rate_hz (Hz) on t_start <= t <= t_end (s).
 
     Instants the log does not reach (a flight that ended early) are left out: `samples` counts those
     scored and `complete` says whether all were. Raises ValueError if the log reaches none of them.

@@ -1,6 +1,6 @@
 """Scripted flights: a start, a timeline of actions, a duration. World frame z up, metres, seconds.
 
-The paper's scenario (physics.md section 7): hover at (0, 0, 2) m on four rotors; the failure at t = 1 s
+The paper's scenario (docs/scoring.md): hover at (0, 0, 2) m on four rotors; the failure at t = 1 s
 (Case I: rotor 4; Case II: rotors 2 and 4); x steps to 2 m at t = 8 s; z steps to 0.5 m at t = 16 s; to t = 25 s.
 """
 
@@ -81,7 +81,7 @@ class Scenario:
     start_rate: tuple[float, float, float] = (0.0, 0.0, 0.0)
     noise: SensorNoise = TYPICAL_NOISE
     wind: Wind = field(default_factory=Wind)
-    scored: bool = False  # scored as in physics.md section 7
+    scored: bool = False  # scored as in docs/scoring.md
     end_when_disarmed: bool = False
     settle_s: float = 1.0  # with end_when_disarmed: keep simulating this long after the disarm (rotors stopped)
     until_stopped: bool = False  # the service: a crash or a lost vehicle is logged, the simulation goes on

@@ -43,7 +43,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from fcsim.sitl.launcher import _die_with_parent
-from firmware_py.mavlink.link import API_LOCAL_BASE, API_REMOTE_BASE, GCS_LOCAL_BASE
+from firmware_py.mavlink.ports import API_LOCAL_BASE, API_REMOTE_BASE, GCS_LOCAL_BASE
 from firmware_py.transport import zenoh_port
 
 _claimed: set[int] = set()

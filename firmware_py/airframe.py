@@ -23,8 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
+from firmware_py.units import GRAVITY
+
 AIRFRAME_DIR = Path(__file__).parent / "airframes"
-GRAVITY = 9.81  # m/s^2
 ROTOR_SPIN_SIGNS = (-1.0, 1.0, -1.0, 1.0)  # s_i: sign of rotor i's speed about +z_B
 ROTOR_COUNT = 4
 

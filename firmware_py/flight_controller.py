@@ -19,7 +19,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from firmware_py.airframe import ROTOR_COUNT, Airframe
+from firmware_py.airframe import GRAVITY, ROTOR_COUNT, Airframe
 from firmware_py.commander import AttitudeTarget, Commander, CommanderSettings, FlightMode
 from firmware_py.control.attitude import (
     AttitudeController,
@@ -31,6 +31,7 @@ from firmware_py.control.attitude import (
     yaw_of,
 )
 from firmware_py.control.hover import HoverError
+from firmware_py.control.phase import Phase
 from firmware_py.control.position import PositionController, PositionGains
 from firmware_py.control.reduced_attitude import ControllerLibrary, ReducedAttitudeController
 from firmware_py.control.thrust_efficiency import ThrustEfficiency
@@ -38,7 +39,7 @@ from firmware_py.events import Event, EventKind
 from firmware_py.failure_detector import FailureDetector
 from firmware_py.frames import ActuatorFrame, SensorFrame
 from firmware_py.navigator import NavItem
-from firmware_py.supervisor import Configuration, Phase, Supervisor
+from firmware_py.supervisor import Configuration, Supervisor
 
 
 @dataclass(frozen=True)
@@ -125,8 +126,8 @@ class FlightController:
         twin = FlightController(self.airframe, self.settings)
         speeds = np.full(4, self.airframe.rotor_speed(self.airframe.weight_n / 4))
         for k, z in enumerate((self.commander.ground_z_m, 2.0, 2.0, 2.0)):
-            frame = SensorFrame(k, 0.002 * k, np.array([0.0, 0.0, z]), np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]),
-                                np.zeros(3), np.array([0.0, 0.0, 9.81]), speeds)
+            frame = SensorFrame(k, self.dt * k, np.array([0.0, 0.0, z]), np.zeros(3),
+                                np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3), np.array([0.0, 0.0, GRAVITY]), speeds)
             if k == 0:
                 twin.last_position = frame.position_m
                 twin.arm()

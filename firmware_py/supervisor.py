@@ -7,8 +7,9 @@ SITL wire and MAVLink STATUSTEXT.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from enum import Enum, IntEnum
+from enum import IntEnum
 
+from firmware_py.control.phase import Phase
 from firmware_py.events import Event, EventKind
 
 
@@ -28,14 +29,6 @@ class Configuration(IntEnum):
             Configuration.TWO_OPPOSING_LOST: "reduced-attitude flight on two opposing rotors (yaw given up)",
             Configuration.UNCONTROLLABLE: "no relaxed hover exists for the remaining rotors",
         }[self]
-
-
-class Phase(Enum):
-    """Where the reduced-attitude controller is after a failure."""
-
-    NOMINAL = "nominal"
-    SPIN_UP = "spin-up on the opposing pair before reduced-attitude control takes over"
-    REDUCED = "reduced-attitude control about the relaxed-hover equilibrium"
 
 
 def configuration_for(failed: frozenset[int]) -> Configuration:

@@ -1,7 +1,7 @@
 """Zenoh sessions and key expressions of an fcsim instance (the distribution layer; nothing home-made).
 
 Keys: fcsim/<instance>/{sensors, actuators, faults, events, truth}. Default configuration: peer mode,
-multicast and gossip scouting off, listening on loopback only (environment.md), and the low-latency unicast
+multicast and gossip scouting off, listening on loopback only (docs/environment.md, zenoh), and the low-latency unicast
 transport (no batching; QoS off), which every peer of an instance must use too. Zenoh's own threads: in
 lockstep one worker for everything (LOCKSTEP_RUNTIME, unless ZENOH_RUNTIME says otherwise), zenoh's defaults
 otherwise. Instance N listens on BASE_PORT + 10 N (physics) and BASE_PORT + 10 N + 1 (flight controller), and

@@ -23,7 +23,7 @@ import time
 
 import numpy as np
 
-from firmware_py.mavlink.link import API_REMOTE_BASE
+from firmware_py.mavlink.ports import API_REMOTE_BASE
 from firmware_py.mavlink.px4_modes import Px4Mode
 from gcs_scripts.client import (
     EXIT_ERROR,

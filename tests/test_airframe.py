@@ -1,4 +1,4 @@
-"""Airframe presets load with the physics.md section 4 values, and bad airframe files fail clearly."""
+"""Airframe presets load with the values of docs/model.md (vehicle presets), and bad airframe files fail clearly."""
 
 from __future__ import annotations
 

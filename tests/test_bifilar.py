@@ -1,4 +1,4 @@
-"""Bifilar-pendulum inertia (physics.md section 5, Eq 33 corrected) and the `fcsim bifilar` command.
+"""Bifilar-pendulum inertia (docs/model.md, the paper's errata: Eq 33 corrected) and the `fcsim bifilar` command.
 
 The formula is checked against the pendulum's mechanics, not against itself: a rigid body hung level from
 two inextensible wires is simulated through its exact (finite-angle) Lagrangian, and the period it swings

@@ -1,6 +1,6 @@
 """Closed-loop acceptance: real in-process flights (fcsim.runner: simulator + flight controller), no stand-ins.
 
-1. The paper's two cases (physics.md section 7) on mueller2014 with an annunciated failure: MSE3 against the
+1. The paper's two cases (docs/scoring.md) on mueller2014 with an annunciated failure: MSE3 against the
    raw step references, rotor commands within the thrust limits; on paper_table2 too.
 2. From hover at (0, 0, 2) m, the loss of any one rotor or of either opposing pair at t = 1 s: within 0.5 m of
    the hover point from t = 6 s to t = 20 s.

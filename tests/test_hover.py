@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from fcsim import paper_reference
 from fcsim.cli import main
 from firmware_py.airframe import AIRFRAME_DIR, GRAVITY, load_airframe
 from firmware_py.control.hover import (
@@ -41,10 +42,11 @@ def rot_z(quarter_turns: int) -> np.ndarray:
 
 
 def test_case_one_reference_values(mueller):
-    """physics.md section 4: rotor 4 lost, rho = 0.5."""
+    """docs/model.md, reference equilibria: rotor 4 lost, rho = 0.5 (fcsim.paper_reference, to four decimals)."""
+    ref = paper_reference.EQUILIBRIA["paper-case1"]
     h = solve_relaxed_hover(mueller, [4], rho=0.5)
-    np.testing.assert_allclose(h.thrust_n, [2.0403, 1.0202, 2.0403, 0.0], atol=5e-5)
-    np.testing.assert_allclose(h.omega_rad_s, [0.0, 5.3664, 18.8079], atol=5e-5)
+    np.testing.assert_allclose(h.thrust_n, ref.thrust_exact_n, atol=5e-5)
+    np.testing.assert_allclose(h.omega_rad_s, ref.omega_exact_rad_s, atol=5e-5)
     np.testing.assert_allclose(h.axis, [0.0, 0.2744, 0.9616], atol=5e-5)
     assert h.omega_rad_s[2] == pytest.approx(18.8079, abs=5e-5)
     assert h.coupling_constant == pytest.approx(-10.10, rel=5e-3)
@@ -58,11 +60,12 @@ def test_case_one_reference_values(mueller):
 
 
 def test_case_two_reference_values(mueller):
-    """physics.md section 4: rotors 2 and 4 lost."""
+    """docs/model.md, reference equilibria: rotors 2 and 4 lost."""
+    ref = paper_reference.EQUILIBRIA["paper-case2"]
     h = solve_relaxed_hover(mueller, [4, 2])
     assert h.failed == (2, 4)
-    np.testing.assert_allclose(h.thrust_n, [2.4525, 0.0, 2.4525, 0.0], atol=5e-5)
-    np.testing.assert_allclose(h.omega_rad_s, [0.0, 0.0, 30.1435], atol=5e-5)
+    np.testing.assert_allclose(h.thrust_n, ref.thrust_exact_n, atol=5e-5)
+    np.testing.assert_allclose(h.omega_rad_s, ref.omega_exact_rad_s, atol=5e-5)
     np.testing.assert_allclose(h.axis, [0.0, 0.0, 1.0], atol=1e-12)
     assert h.coupling_constant == pytest.approx(-15.87, rel=5e-3)
     assert h.case == "two-opposing"

@@ -97,7 +97,7 @@ def test_bad_method(mueller):
 
 
 def test_eq23_note_entry(mueller):
-    """physics.md section 5: the exact n_x_dot / n_y entry is r̄ + q̄ n̄_y / n̄_z (the paper has r̄)."""
+    """docs/controllers.md (Eq 23): the exact n_x_dot / n_y entry is r̄ + q̄ n̄_y / n̄_z (the paper has r̄)."""
     m = model_of(mueller, [4])
     h = m.hover
     p, q, r = h.omega_rad_s
@@ -200,7 +200,7 @@ def test_controllable(vehicle, failed, method):
 
 
 def test_case_two_integrators(mueller):
-    """physics.md section 5, Eq 27: with one input, integrators on both n_x and n_y are not stabilisable;
+    """docs/controllers.md (LQI, Eq 27): with one input, integrators on both n_x and n_y are not stabilisable;
     one integrator on n_x is (rotors 2, 4 lost: u1 pitches, DC gain u1 -> n_y is zero)."""
     m = model_of(mueller, [2, 4])
     A_both, B_both = with_integrators(m.A, m.B, [NX, NY])

@@ -10,6 +10,7 @@ from scipy import integrate, signal
 
 from fcsim import metrics, paper_reference
 from fcsim.flightlog import COLUMNS, INDEX, FlightLog
+from firmware_py.airframe import GRAVITY
 
 LOG_RATE_HZ = 500
 WN, ZETA = 2.0, 0.8
@@ -88,7 +89,7 @@ def test_second_order_step_matches_scipy(zeta: float) -> None:
 
 
 def test_prototype_cost_of_the_papers_steps() -> None:
-    """physics.md section 7 quotes 0.264 / 0.132 / 0.093 m^2 at w_n = 1 / 2 / 3 rad/s for zeta = 0.8.
+    """Design notes once quoted 0.264 / 0.132 / 0.093 m^2 at w_n = 1 / 2 / 3 rad/s for zeta = 0.8.
     The formula gives 0.278 / 0.139 / 0.093 at zeta = 0.8; the first two quoted figures are zeta = 0.7's."""
     def mse(wn: float, zeta: float) -> float:
         return STEP_ENERGY_M2 * metrics.prototype_step_cost(wn, zeta) / 25.0
@@ -260,5 +261,5 @@ def test_paper_reference_figures_are_consistent() -> None:
     assert paper_reference.MSE["paper-case1"] == {"lqi": 0.1385, "mpc": 0.5266}
     assert paper_reference.MSE["paper-case2"] == {"lqi": 0.2978, "mpc": 0.3462}
     # weight on the running rotors: 0.5 kg * 9.81 m/s^2 = 4.905 N (Case I carries it along n)
-    case2 = paper_reference.MUELLER2014_EXPECTED["paper-case2"]
-    assert sum(case2.thrust_n) == pytest.approx(0.5 * 9.81, abs=1e-3)
+    case2 = paper_reference.EQUILIBRIA["paper-case2"]
+    assert sum(case2.thrust_exact_n) == pytest.approx(0.5 * GRAVITY, abs=1e-3)

@@ -1,4 +1,4 @@
-"""Physics checks of the simulated quadrotor (physics.md sections 1 and 2), against mechanics, not the code.
+"""Physics checks of the simulated quadrotor (docs/model.md: rotors, equations of motion), against mechanics.
 
 Frames: world z up, body FLU, quaternions (w, x, y, z) body -> world. Units SI.
 """

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from firmware_py.commander import FlightMode, LandedState
+from firmware_py.control.phase import Phase
 from firmware_py.frames import ActuatorFrame, SensorFrame
 from firmware_py.mavlink import relay
 from firmware_py.mavlink.bridge import Request, VehicleState
@@ -16,7 +17,7 @@ from firmware_py.mavlink.commands import ACK_DEADLINE_S
 from firmware_py.mavlink.params import ParamStore
 from firmware_py.mavlink.px4_modes import Px4Mode
 from firmware_py.mavlink.relay import Channel, ControlBridge, EndpointBridge, RelayClosed
-from firmware_py.supervisor import Configuration, Phase
+from firmware_py.supervisor import Configuration
 
 
 def state(time_s: float) -> VehicleState:

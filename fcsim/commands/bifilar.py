@@ -1,4 +1,4 @@
-"""`fcsim bifilar`: moment of inertia from a bifilar-pendulum measurement (physics.md section 5, Eq 33).
+"""`fcsim bifilar`: moment of inertia from a bifilar-pendulum measurement (docs/model.md: Eq 33 corrected).
 
     fcsim bifilar --mass M --separation D --length L (--period T [T ...] | --count N --duration S) [--json]
 
@@ -10,6 +10,9 @@ from __future__ import annotations
 
 import argparse
 import json
+
+from fcsim.commands.common import CommandError
+from firmware_py.units import GRAVITY
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -32,7 +35,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                         help="number of full oscillations timed (with --duration)")
     p.add_argument("--duration", type=float, metavar="S", help="time taken by the --count oscillations, s")
     p.add_argument("--gravity", type=float, default=None, metavar="G",
-                   help="local gravity, m/s^2 (default 9.81)")
+                   help=f"local gravity, m/s^2 (default {GRAVITY:g}, the simulated world's)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(run=run)
 
@@ -40,9 +43,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     """Compute and print the inertia; invalid values raise CommandError (exit status 2)."""
     from fcsim import bifilar
-    from fcsim.cli import CommandError
 
-    g = bifilar.STANDARD_GRAVITY_M_S2 if args.gravity is None else args.gravity
+    g = bifilar.GRAVITY if args.gravity is None else args.gravity
     try:
         for option, value in (("--mass", args.mass), ("--separation", args.separation),
                               ("--length", args.length), ("--gravity", g)):

@@ -17,6 +17,8 @@ import json
 import sys
 from pathlib import Path
 
+from fcsim.commands.common import CommandError
+
 EPILOG = """\
 On a Dask cluster of other machines (fcsim installed on each, same version):
   scheduler host:  dask scheduler                      (listens on tcp://HOST:8786)
@@ -47,7 +49,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from fcsim.campaign import CampaignError, SpecError, backend_for, load_spec, redraw, run_campaign
-    from fcsim.cli import CommandError
 
     if args.workers is not None and args.dask is not None:
         raise CommandError("--workers is for the local pool; with --dask the cluster's workers fly the cases")

@@ -13,7 +13,7 @@ import argparse
 import json
 import time
 
-from fcsim.commands.sitl import env_default
+from fcsim.commands.common import CommandError, env_default
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -47,7 +47,6 @@ def probe(instance: int, timeout_s: float) -> dict[str, float | None]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from fcsim.cli import CommandError
 
     if not 0 <= args.instance <= 500:
         raise CommandError("--instance must be within 0..500")

@@ -15,6 +15,8 @@ import math
 import sys
 from typing import TYPE_CHECKING
 
+from fcsim.commands.common import CommandError
+
 if TYPE_CHECKING:  # imported lazily at run time: scipy is only needed when the command runs
     from firmware_py.airframe import Airframe
     from firmware_py.control.hover import RelaxedHover
@@ -57,7 +59,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Solve and print the equilibrium; raise CommandError (exit 2) on bad input."""
-    from fcsim.cli import CommandError
     from firmware_py.airframe import AirframeError, load_airframe
     from firmware_py.control.hover import HoverError, solve_relaxed_hover
 

@@ -17,7 +17,8 @@ import math
 from pathlib import Path
 from typing import Any
 
-from fcsim.commands.scenario import check_vehicle, fly, format_table
+from fcsim.commands.common import CommandError, check_vehicle, format_table
+from fcsim.commands.scenario import fly
 
 DEFAULT_VEHICLES = "mueller2014,paper_table2"
 T_END_S = 25.0
@@ -41,7 +42,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def parse_vehicles(text: str) -> list[str]:
     """Validated, de-duplicated vehicle names from a comma-separated list (CommandError if bad)."""
-    from fcsim.cli import CommandError
 
     names = list(dict.fromkeys(v.strip() for v in text.split(",") if v.strip()))
     if not names:

@@ -16,6 +16,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from fcsim.commands.common import CommandError, check_vehicle, format_table
+
 CONTROLLER_CHOICES = ("lqi", "mpc", "both")
 
 
@@ -24,7 +26,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "scenario",
         help="run a scripted headless flight (e.g. paper-case1) and score it",
         description="Run a scripted headless flight in-process, score it against its references "
-        "(physics.md section 7), and write a CSV log, plots and a scores JSON.",
+        "(docs/scoring.md), and write a CSV log, plots and a scores JSON.",
     )
     p.add_argument("name", nargs="?", metavar="NAME", help="scenario to run (see --list)")
     p.add_argument("--list", action="store_true", help="list the scenarios with their descriptions and exit")
@@ -44,17 +46,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(run=run)
 
 
-def check_vehicle(vehicle: str) -> None:
-    """Raise CommandError unless `vehicle` names a shipped preset or a valid airframe .toml file."""
-    from fcsim.cli import CommandError
-    from firmware_py.airframe import AirframeError, load_airframe
-
-    try:
-        load_airframe(vehicle)
-    except AirframeError as exc:
-        raise CommandError(str(exc)) from None
-
-
 def list_text(scenarios: dict[str, Any]) -> str:
     """The --list output: name, duration and description, aligned."""
     width = max((len(n) for n in scenarios), default=0)
@@ -71,7 +62,6 @@ def fly(name: str, controller: str, vehicle: str, seed: int, label: str | None =
     from fcsim.runner import run_scenario
 
     if processes:
-        from fcsim.cli import CommandError
         from fcsim.sitl.launcher import LaunchError, run_in_processes
 
         print(f"{label or name}: flying through the physics and flight-controller processes (lockstep)",
@@ -116,21 +106,7 @@ def scores_table(runs: list[dict]) -> str:
     return format_table(headers, rows)
 
 
-def format_table(headers: tuple[str, ...], rows: list[tuple[str, ...]], left: int = 2) -> str:
-    """Text columns two spaces apart: the first `left` left-aligned (labels), the rest right-aligned."""
-    widths = [max(len(str(c)) for c in col) for col in zip(headers, *rows, strict=True)]
-
-    def line(cells: tuple[str, ...]) -> str:
-        pairs = enumerate(zip(cells, widths, strict=True))
-        parts = [f"{c:<{w}}" if i < left else f"{c:>{w}}" for i, (c, w) in pairs]
-        return "  ".join(parts).rstrip()
-
-    rule = "  ".join("-" * w for w in widths)
-    return "\n".join([line(headers), rule] + [line(r) for r in rows])
-
-
 def run(args: argparse.Namespace) -> int:
-    from fcsim.cli import CommandError
     from fcsim.scenarios import SCENARIOS
 
     if args.list:

@@ -3,45 +3,12 @@
 from __future__ import annotations
 
 import argparse
-import os
 import signal
 import sys
 import tempfile
 from pathlib import Path
 
-ENVIRONMENT = {  # option -> the environment variable that gives its default (a command-line argument wins)
-    "instance": "FCSIM_INSTANCE",
-    "vehicle": "FCSIM_VEHICLE",
-    "plant": "FCSIM_PLANT",
-    "controller": "FCSIM_CONTROLLER",
-    "speed": "FCSIM_SPEED",
-    "realtime": "FCSIM_REALTIME",
-    "seed": "FCSIM_SEED",
-    "after_failure": "FCSIM_AFTER_FAILURE",
-    "mavlink_bind": "FCSIM_MAVLINK_BIND",
-    "gcs_target": "FCSIM_GCS_TARGET",
-    "api_target": "FCSIM_API_TARGET",
-}
-TRUE_WORDS, FALSE_WORDS = ("1", "true", "yes", "on"), ("", "0", "false", "no", "off")
-
-
-def env_default(option: str, default: str | None) -> str | None:
-    """The default of `option`: its environment variable (ENVIRONMENT) if set, else `default`."""
-    return os.environ.get(ENVIRONMENT[option], default)
-
-
-def env_flag(option: str) -> bool:
-    """A switch's default from its environment variable: 1/true/yes/on or 0/false/no/off (any case)."""
-    from fcsim.cli import CommandError
-
-    value = (env_default(option, "") or "").strip().lower()
-    if value not in TRUE_WORDS + FALSE_WORDS:
-        raise CommandError(f"{ENVIRONMENT[option]}={value!r}: expected 1/true/yes/on or 0/false/no/off")
-    return value in TRUE_WORDS
-
-
-def _env_help(option: str) -> str:
-    return f" [env {ENVIRONMENT[option]}]"
+from fcsim.commands.common import CommandError, check_vehicle, env_default, env_flag, env_help
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -51,36 +18,36 @@ def register(sub: argparse._SubParsersAction) -> None:
                        "Every option marked [env NAME] takes its default from that environment variable (for "
                        "containers); an argument on the command line wins.")
     p.add_argument("--vehicle", default=env_default("vehicle", "mueller2014"),
-                   help="vehicle preset or .toml path (default mueller2014)" + _env_help("vehicle"))
+                   help="vehicle preset or .toml path (default mueller2014)" + env_help("vehicle"))
     p.add_argument("--plant", metavar="FILE.toml", default=env_default("plant", None),
                    help="airframe the physics flies instead of --vehicle, which the flight controller keeps "
                    "believing in (model mismatch: mass, inertia, motor lag, thrust_scale, cg_offset_m)"
-                   + _env_help("plant"))
+                   + env_help("plant"))
     p.add_argument("--controller", choices=("lqi", "mpc"), default=env_default("controller", "lqi"),
-                   help="reduced-attitude controller (default lqi)" + _env_help("controller"))
+                   help="reduced-attitude controller (default lqi)" + env_help("controller"))
     p.add_argument("--speed", default=env_default("speed", "1"),
-                   help="lockstep pacing: 1 = real time, N = N x faster, max (default 1)" + _env_help("speed"))
+                   help="lockstep pacing: 1 = real time, N = N x faster, max (default 1)" + env_help("speed"))
     p.add_argument("--realtime", action="store_true", default=None,
                    help="free-running real time instead of lockstep (physics on the wall clock)"
-                   + _env_help("realtime") + " (1/true/yes/on)")
+                   + env_help("realtime") + " (1/true/yes/on)")
     p.add_argument("--instance", type=int, default=env_default("instance", "0"),
-                   help="instance N: offsets every port and key; sysid N + 1 (default 0)" + _env_help("instance"))
+                   help="instance N: offsets every port and key; sysid N + 1 (default 0)" + env_help("instance"))
     p.add_argument("--seed", type=int, default=env_default("seed", "0"),
-                   help="seed of the sensor noise and gusts (default 0)" + _env_help("seed"))
+                   help="seed of the sensor noise and gusts (default 0)" + env_help("seed"))
     p.add_argument("--scenario", help="fly this scenario instead of waiting on the ground")
     p.add_argument("--after-failure", choices=("exit", "wait"), default=env_default("after_failure", "exit"),
                    help="when a process dies: exit (stop the other, exit status 1; default) or wait (stop the "
                    "other and stay up until SIGTERM, then exit status 1: a container stays for its health check "
-                   "and logs)" + _env_help("after_failure"))
+                   "and logs)" + env_help("after_failure"))
     m = p.add_argument_group("MAVLink (PX4 SITL ports; instance N: GCS link 18570+N -> 14550, API 14580+N -> 14540+N)")
     m.add_argument("--no-mavlink", action="store_true", help="no MAVLink endpoint (zenoh only)")
     m.add_argument("--mavlink-bind", metavar="HOST", default=env_default("mavlink_bind", None),
                    help="address the MAVLink sockets bind to (default 127.0.0.1; 0.0.0.0 in a container)"
-                   + _env_help("mavlink_bind"))
+                   + env_help("mavlink_bind"))
     m.add_argument("--gcs-target", metavar="HOST[:PORT]", default=env_default("gcs_target", None),
-                   help="where the GCS link sends (default 127.0.0.1:14550)" + _env_help("gcs_target"))
+                   help="where the GCS link sends (default 127.0.0.1:14550)" + env_help("gcs_target"))
     m.add_argument("--api-target", metavar="HOST[:PORT]", default=env_default("api_target", None),
-                   help="where the API link sends (default 127.0.0.1:14540+N)" + _env_help("api_target"))
+                   help="where the API link sends (default 127.0.0.1:14540+N)" + env_help("api_target"))
     m.add_argument("--params", metavar="FILE", help="parameter file kept across restarts (default "
                    "$FCSIM_STATE_DIR or ~/.local/state/fcsim/instance-N/params.json)")
     m.add_argument("--home", metavar="LAT,LON,ALT", help="home position (default PX4's 47.397742,8.545594,488)")
@@ -132,8 +99,6 @@ def _import_quietly() -> None:
 
 
 def _serve(args: argparse.Namespace) -> int:
-    from fcsim.cli import CommandError
-    from fcsim.commands.scenario import check_vehicle
     from fcsim.scenarios import SCENARIOS
     from fcsim.sitl.launcher import Instance, InstanceConfig, LaunchError
     from fcsim.sitl.pacing import parse_speed

@@ -4,7 +4,7 @@ State vector x (17,): position p (0:3, m, world), velocity v (3:6, m/s, world), 
 (6:10, (w,x,y,z) body->world), body rate omega (10:13, rad/s, body FLU), rotor thrust states F (13:17, N,
 the thrust each rotor's motor is producing before propeller effectiveness lambda_i is applied).
 
-Equations (physics.md section 2), world z up:
+Equations (docs/model.md, equations of motion), world z up:
     m pdd = R e3 sum(lambda_i F_i) - m g e3 + f_contact + f_drag
     I wd + w x (I w + h_P) = tau,  h_P = Ipzz * sum(s_i Omega_i) e3 over rotors with a propeller
     tau = (l(F2-F4) - c_y sum F, l(F3-F1) + c_x sum F, k_d(F1-F2+F3-F4) - gamma r) + tau_contact

@@ -4,7 +4,7 @@ Frames and units: body frame B is FLU (z along the rotor axes), world z up; thru
 Rotors: r1 = (l,0,0), r2 = (0,l,0), r3 = (-l,0,0), r4 = (0,-l,0); reaction torque of rotor i is
 (-1)^(i+1) k_d F_i about z_B; signed rotor speeds omega_i = s_i sqrt(F_i/k_T) with s = (-1, +1, -1, +1).
 
-A relaxed hover (physics.md section 3, Mueller & D'Andrea) is a state in which the body spins at a
+A relaxed hover (Mueller & D'Andrea; docs/controllers.md, relaxed-hover solver) is a state in which the body spins at a
 constant rate omega about a world-fixed (vertical) axis n while the position stays put on average:
 
     omega_dot = 0:   omega x (I omega + h_P e3) = tau(F, r),   h_P = I^P_zz * sum_running s_i Omega_i
@@ -65,7 +65,7 @@ class RelaxedHover:
     (not used in case II). thrust_n: (4,) N per rotor 1..4 (0 for lost rotors). omega_rad_s: (3,) body
     rate (p, q, r) in rad/s, body axes. axis: (3,) unit primary axis n̄ in body axes, parallel to omega,
     with n_z > 0 (world up seen from the body). epsilon: 1/|omega| in s. omega_sum_rad_s: signed sum
-    s_i Omega_i of the rotors that still carry a propeller (rad/s). coupling_constant: c̄ of physics.md
+    s_i Omega_i of the rotors that still carry a propeller (rad/s). coupling_constant: c̄ of docs/controllers.md,
     section 6, (I_xx - I_zz) r̄ / I_xx - I^P_zz omega_sum / I_xx, in 1/s.
     """
 
@@ -374,7 +374,7 @@ def _checked(problem: _Problem, inertia: np.ndarray, rho: float, x: np.ndarray) 
 
 
 def _diagonal_closed_form(problem: _Problem, rho: float) -> np.ndarray:
-    """(F_a, p, q, r) from the closed forms with the diagonal of the inertia tensor (physics.md section 3).
+    """(F_a, p, q, r) from the closed forms with the diagonal of the inertia tensor (docs/controllers.md).
 
     Yaw: r = k_d sum((-1)^(i+1) F_i) / gamma (the p q (I_yy - I_xx) term vanishes since p q = 0).
     Roll/pitch with diagonal inertia: q = tau_x / ((I_zz - I_yy) r + h_P),

@@ -1,4 +1,4 @@
-"""Linear reduced-attitude model about a relaxed-hover equilibrium (physics.md section 6).
+"""Linear reduced-attitude model about a relaxed-hover equilibrium (docs/controllers.md, exact linearisation).
 
 State s = (p, q, n_x, n_y): body rates p, q (rad/s, body FLU axes) and the body-axis components of a
 world-fixed unit vector n (the desired thrust direction, world up at the equilibrium), which moves as

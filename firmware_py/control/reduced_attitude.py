@@ -28,6 +28,7 @@ from firmware_py.control.hover import HoverError, RelaxedHover, solve_relaxed_ho
 from firmware_py.control.linearize import is_stabilisable, linearize, with_integrators, with_motor_lag
 from firmware_py.control.lqi import BrysonLimits, bryson_weights, design_lqi, discretise
 from firmware_py.control.mpc import ReducedAttitudeMPC
+from firmware_py.control.phase import Phase
 from firmware_py.control.schedule import (
     ScheduleSettings,
     quasi_hover,
@@ -35,7 +36,6 @@ from firmware_py.control.schedule import (
     spin_rate_grid,
     switch_on_rate,
 )
-from firmware_py.supervisor import Phase
 
 
 @dataclass(frozen=True)
@@ -308,7 +308,7 @@ class ReducedAttitudeController:
 
     def _integrators(self, model) -> list[int]:
         """Integrators on both axis errors with two inputs; with one input, on the one that keeps the
-        design stabilisable (n_x for rotors 2,4 lost, n_y for 1,3 — physics.md on Eq 27)."""
+        design stabilisable (the first of n_x, n_y that keeps it stabilisable: docs/controllers.md, LQI)."""
         if self.hover.opposite is not None:
             return [2, 3]
         A, B = with_motor_lag(model, self.design_lag_s)

@@ -1,5 +1,6 @@
-"""The control-loop side of the MAVLink endpoint: executes Requests on the FlightController between ticks,
-runs the failsafes, and publishes the VehicleState telemetry is built from.
+"""The control-loop side of the MAVLink endpoint: executes Requests on the FlightController between ticks, feeds
+the failsafes (firmware_py.failsafe decides) and carries out what they trigger, and publishes the VehicleState
+telemetry is built from.
 
 Runs in the flight-controller process's main thread, on sim time. Timeouts on what a ground station sends
 (data-link loss, offboard setpoint loss) are measured in wall-clock seconds, because the ground station runs on
@@ -10,13 +11,22 @@ heartbeat on the operator's watch (100 s of sim time).
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Callable
 
 import numpy as np
 
 from firmware_py.commander import AttitudeTarget, CommandRefused, FlightMode
-from firmware_py.events import EventKind
+from firmware_py.events import EventKind, Severity
+from firmware_py.failsafe import (
+    DATA_LINK_ACTIONS,
+    OFFBOARD_LOSS_ACTIONS,
+    FailsafeAction,
+    Failsafes,
+    FailsafeSettings,
+    LinkLoss,
+    carry_out,
+    prearm_reason,
+)
 from firmware_py.flight_controller import FlightController
 from firmware_py.frames import ActuatorFrame, SensorFrame, TruthFrame
 from firmware_py.mavlink.bridge import Bridge, VehicleState
@@ -28,10 +38,6 @@ from firmware_py.supervisor import Configuration, configuration_for
 S = mavlink  # the MAVLink common dialect: S.MAV_RESULT_ACCEPTED, S.MAVLink_heartbeat_message, ...
 
 SendFault = Callable[[int, float, bool], None]  # (rotor 1-4, effectiveness 0..1, announce to the supervisor)
-
-# NAV_DLL_ACT and COM_OBL_RC_ACT actions fcsim carries out.
-DLL_ACTIONS = {1: "hold", 2: "return", 3: "land", 5: "terminate"}
-OFFBOARD_LOSS_ACTIONS = {0: "hold", 3: "return", 4: "land", 5: "hold", 6: "terminate"}
 
 
 class Autopilot:
@@ -46,8 +52,7 @@ class Autopilot:
         self.injected: set[int] = set()  # rotors the physics has been told to stop
         self.cruise_speed_m_s: float | None = None  # DO_CHANGE_SPEED (until restart); None: MPC_XY_CRUISE
         self.mission_seq = 0  # MAVLink seq of the mission item being (or last) flown; len(mission) when done
-        self._dll_triggered = False
-        self._offboard_lost = False
+        self.failsafes = Failsafes()  # on the wall clock: a ground station's silences are measured there
 
     # --- between ticks ----------------------------------------------------------------------------------
     def service(self) -> None:
@@ -71,7 +76,7 @@ class Autopilot:
         fc, c = self.fc, self.fc.commander
         mission_seq = self._mission_progress()  # every tick: it watches this tick's events
         if self.bridge.wants_state(sensor.time_s):
-            reason = self.prearm_reason()
+            reason = prearm_reason(self.fc)
             self.bridge.state = VehicleState(
                 sensor=sensor, actuators=act, mode=c.mode, landed_state=c.landed_state,
                 configuration=fc.configuration, phase=fc.supervisor.phase, failed_rotors=fc.supervisor.failed,
@@ -103,21 +108,12 @@ class Autopilot:
             self.mission_seq = len(self.mission_items)
         return self.mission_seq
 
-    def prearm_reason(self) -> str:
-        """Why arming would be refused now ("" when it would succeed)."""
-        fc = self.fc
-        if fc.supervisor.failed:
-            rotors = ", ".join(map(str, sorted(fc.supervisor.failed)))
-            return f"rotor {rotors} failed (clear it with INJECT_FAILURE type OK)"
-        if fc.last_position[2] > fc.commander.ground_z_m + fc.commander.settings.landed_height_m:
-            return "not on the ground"
-        return ""
 
     # --- requests: each returns (MAV_RESULT, text) ------------------------------------------------------
     def _do_arm(self, force: bool) -> tuple[int, str]:
         if self.fc.commander.armed:
             return S.MAV_RESULT_ACCEPTED, ""
-        reason = self.prearm_reason()
+        reason = prearm_reason(self.fc)
         if reason and not force:
             return S.MAV_RESULT_DENIED, f"Arming denied: {reason}"
         self.fc.arm()
@@ -237,7 +233,7 @@ class Autopilot:
             self.fc.offboard_attitude(sp)
         else:
             self.fc.offboard(*sp)
-        self._offboard_lost = False
+        self.failsafes.offboard_entered()
         return S.MAV_RESULT_ACCEPTED, ""
 
     # The newest offboard setpoint, position/velocity or attitude (the one OFFBOARD starts with); None once lost.
@@ -289,40 +285,22 @@ class Autopilot:
         how = "announced to the supervisor" if announce else "the supervisor must detect it"
         return S.MAV_RESULT_ACCEPTED, f"Failure injected: rotor {', '.join(map(str, sorted(new)))} off ({how})"
 
-    # --- failsafes ----------------------------------------------------------------------------------------
-    def _failsafes(self) -> None:
-        now = time.monotonic()
-        c = self.fc.commander
-        beat = self.watch.last_gcs_heartbeat_wall_s
-        action = DLL_ACTIONS.get(int(self.params.get("NAV_DLL_ACT")))
-        if action and beat is not None and c.flying:
-            lost = now - beat > float(self.params.get("COM_DL_LOSS_T"))
-            if lost and not self._dll_triggered:
-                self._dll_triggered = True
-                self._failsafe_action(action, "data link lost")
-            elif not lost:
-                self._dll_triggered = False
-        if c.mode is FlightMode.OFFBOARD:
-            last = self.watch.last_setpoint_wall_s
-            timeout = float(self.params.get("COM_OF_LOSS_T"))
-            if (last is None or now - last > timeout) and not self._offboard_lost:
-                self._offboard_lost = True
-                self._offboard_setpoint = None
-                action = OFFBOARD_LOSS_ACTIONS.get(int(self.params.get("COM_OBL_RC_ACT")), "hold")
-                self._failsafe_action(action, "offboard setpoints lost")
+    # --- failsafes (decided in firmware_py.failsafe, on the wall clock) ------------------------------------------
+    def _failsafe_settings(self) -> FailsafeSettings:
+        p = self.params
+        return FailsafeSettings(
+            data_link_timeout_s=float(p.get("COM_DL_LOSS_T")),
+            data_link_action=DATA_LINK_ACTIONS.get(int(p.get("NAV_DLL_ACT"))),
+            offboard_timeout_s=float(p.get("COM_OF_LOSS_T")),
+            offboard_action=OFFBOARD_LOSS_ACTIONS.get(int(p.get("COM_OBL_RC_ACT")), FailsafeAction.HOLD),
+        )
 
-    def _failsafe_action(self, action: str, why: str) -> None:
+    def _failsafes(self) -> None:
         c = self.fc.commander
-        try:
-            if action == "hold":
-                self.fc.hold()
-            elif action == "return":
-                self._do_return()
-            elif action == "land":
-                if not c.landing:
-                    self.fc.land()
-            elif action == "terminate":
-                self.fc.terminate()
-        except CommandRefused:
-            return
-        self.bridge.events.put((S.MAV_SEVERITY_CRITICAL, f"Failsafe: {why}: {action}"))
+        triggers = self.failsafes.check(c.mode, c.flying, self._failsafe_settings(),
+                                        self.watch.last_gcs_heartbeat_wall_s, self.watch.last_setpoint_wall_s)
+        for trigger in triggers:
+            if trigger.loss is LinkLoss.OFFBOARD:
+                self._offboard_setpoint = None  # entering OFFBOARD again needs a fresh setpoint
+            if carry_out(self.fc, trigger.action, float(self.params.get("RTL_RETURN_ALT"))):
+                self.bridge.events.put((int(Severity.CRITICAL), trigger.text))

@@ -15,9 +15,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from firmware_py.commander import FlightMode, LandedState
+from firmware_py.control.phase import Phase
 from firmware_py.frames import ActuatorFrame, SensorFrame, TruthFrame
 from firmware_py.mavlink.px4_modes import Px4Mode
-from firmware_py.supervisor import Configuration, Phase
+from firmware_py.supervisor import Configuration
 
 Reply = Callable[[int, str], None]  # (MAV_RESULT, text for STATUSTEXT or "")
 

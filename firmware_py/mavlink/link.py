@@ -19,10 +19,8 @@ from dataclasses import dataclass
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
-GCS_REMOTE_PORT = 14550
-GCS_LOCAL_BASE = 18570
-API_REMOTE_BASE = 14540
-API_LOCAL_BASE = 14580
+from firmware_py.mavlink.ports import API_LOCAL_BASE, API_REMOTE_BASE, GCS_LOCAL_BASE, GCS_REMOTE_PORT  # noqa: E402
+
 MAX_PEERS = 8
 RESOLVE_EVERY_S = 5.0  # wall s between name resolutions of a link's default target
 MAX_DATAGRAMS_PER_POLL = 256  # a flood cannot keep the endpoint in one link's receive loop

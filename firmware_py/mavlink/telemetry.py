@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from firmware_py.airframe import GRAVITY
 from firmware_py.commander import FlightMode
 from firmware_py.mavlink.bridge import VehicleState
 from firmware_py.mavlink.geo import Home, global_from_world
@@ -54,7 +55,6 @@ DEFAULT_RATES_HZ: dict[str, float] = {
 }
 
 PWM_MIN, PWM_MAX = 1000, 2000
-STANDARD_GRAVITY = 9.80665  # m/s^2 per g (MAVLink's mG)
 BATTERY_VOLTAGE_V = 12.6  # SITL battery: full and constant
 
 
@@ -273,7 +273,8 @@ def hil_state_quaternion(state: VehicleState, ctx: TelemetryContext) -> S.MAVLin
     p, q, r = frd(truth.angular_rate_rad_s)
     lat, lon, alt, _ = _global(state, ctx, truth.position_m)
     vx, vy, vz = (_int16(100 * v) for v in ned(truth.velocity_m_s))
-    ax, ay, az = (_int16(v * 1000 / STANDARD_GRAVITY) for v in frd(truth.specific_force_m_s2))
+    # mG: thousandths of the simulated world's g (MAVLink means standard gravity, 9.80665: 0.03 % apart).
+    ax, ay, az = (_int16(v * 1000 / GRAVITY) for v in frd(truth.specific_force_m_s2))
     speed = min(int(round(100 * float(np.linalg.norm(truth.velocity_m_s)))), 65535)
     return S.MAVLink_hil_state_quaternion_message(int(truth.time_s * 1e6), list(quat_ned_frd(truth.attitude)), p, q,
                                                   r, lat, lon, alt, vx, vy, vz, speed, speed, ax, ay, az)
