@@ -106,8 +106,8 @@ class ScenarioWorld:
         Returns True when the run is over."""
         if self.record:
             sim = self.sim
-            _fill_row(self.log.next_row(), t, sim.state, self.reference, sim.effectiveness, sim.airframe.thrust_scale,
-                      act.thrust_cmd_n, act.n_body, act.n_bar, act.configuration)
+            fill_log_row(self.log.next_row(), t, sim.state, self.reference, sim.effectiveness,
+                         sim.airframe.thrust_scale, act.thrust_cmd_n, act.n_body, act.n_bar, act.configuration)
         self._flown = self._flown or act.flying
         verdict = _verdict(self.sim, act, self.scenario, self._flown)
         if verdict is RunOutcome.LANDED:
@@ -185,7 +185,7 @@ def run_scenario(
 
 
 @njit(cache=True)
-def _fill_row(row: np.ndarray, t: float, state: np.ndarray, ref: np.ndarray, lam: np.ndarray, thrust_scale: float,
+def fill_log_row(row: np.ndarray, t: float, state: np.ndarray, ref: np.ndarray, lam: np.ndarray, thrust_scale: float,
               cmd: np.ndarray, n_body: np.ndarray, n_bar: np.ndarray, configuration: int) -> None:
     """Write one flight-log row (fcsim.flightlog.COLUMNS) in place: time t (s), the simulator state (layout of
     fcsim.physics.dynamics), the position reference ref (m, world), propeller effectiveness lam, the airframe's
@@ -204,7 +204,7 @@ def _fill_row(row: np.ndarray, t: float, state: np.ndarray, ref: np.ndarray, lam
 
 
 @njit(cache=True)
-def _state_checks(s: np.ndarray) -> tuple[bool, bool]:
+def state_checks(s: np.ndarray) -> tuple[bool, bool]:
     """(diverged, outside the flight area) of a simulator state (layout of fcsim.physics.dynamics).
 
     Diverged: the sum of the state is not finite; summed in numpy's order for 17 elements (8 pairwise
@@ -221,7 +221,7 @@ def _state_checks(s: np.ndarray) -> tuple[bool, bool]:
 
 def _verdict(sim: Simulator, act: ActuatorFrame, scenario: Scenario, flown: bool) -> RunOutcome | None:
     """How the run ends at this tick, if it does."""
-    diverged, outside = _state_checks(sim.state)
+    diverged, outside = state_checks(sim.state)
     if diverged:
         return RunOutcome.DIVERGED
     if outside:

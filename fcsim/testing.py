@@ -81,6 +81,12 @@ def free_instance(start: int | None = None) -> int:
             n += 1
 
 
+def release_instance(n: int) -> None:
+    """Hand an instance number from free_instance back (its processes have ended)."""
+    with _lock:
+        _claimed.discard(n)
+
+
 def free_udp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
@@ -155,8 +161,7 @@ def start_sitl(*, speed: str = "1", controller: str = "lqi", vehicle: str = "mue
             yield sitl
         finally:
             sitl.stop()
-            with _lock:
-                _claimed.discard(n)
+            release_instance(n)
 
 
 def _wait_ready(sitl: RunningSitl, timeout: float) -> None:

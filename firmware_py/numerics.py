@@ -18,12 +18,12 @@ PINNED_CORE = "Haswell"
 
 def pin_blas_kernels() -> str | None:
     """Set OPENBLAS_CORETYPE (if unset) where the CPU runs the pinned kernels; returns the value in force."""
-    if "OPENBLAS_CORETYPE" not in os.environ and platform.machine() in ("x86_64", "AMD64") and _has_avx2_fma():
+    if "OPENBLAS_CORETYPE" not in os.environ and platform.machine() in ("x86_64", "AMD64") and has_avx2_fma():
         os.environ["OPENBLAS_CORETYPE"] = PINNED_CORE
     return os.environ.get("OPENBLAS_CORETYPE")
 
 
-def _has_avx2_fma() -> bool:
+def has_avx2_fma() -> bool:
     try:
         with open("/proc/cpuinfo") as fh:
             for line in fh:

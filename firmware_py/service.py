@@ -100,7 +100,7 @@ MCL_CURRENT, MCL_FUTURE, MCL_ONFAULT = 1, 2, 4  # <sys/mman.h>
 CAP_IPC_LOCK = 14  # <linux/capability.h>: mlock without RLIMIT_MEMLOCK
 
 
-def _has_capability(bit: int) -> bool:
+def has_capability(bit: int) -> bool:
     """Whether this process's effective capabilities (/proc/self/status CapEff) include `bit`."""
     try:
         with open("/proc/self/status") as f:
@@ -118,7 +118,7 @@ def lock_memory() -> str:
     RLIMIT_MEMLOCK or CAP_IPC_LOCK (root; a container may grant either): under a limit, later allocations would
     fail instead. Returns a sentence for the log."""
     soft, _ = resource.getrlimit(resource.RLIMIT_MEMLOCK)
-    if soft != resource.RLIM_INFINITY and not _has_capability(CAP_IPC_LOCK):
+    if soft != resource.RLIM_INFINITY and not has_capability(CAP_IPC_LOCK):
         return f"memory not locked (RLIMIT_MEMLOCK is {soft} bytes): pages not used for a while may be paged out"
     if _LIBC is None or not hasattr(_LIBC, "mlockall"):
         return "memory not locked (no mlockall here)"

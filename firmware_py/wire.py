@@ -35,6 +35,7 @@ MAGIC = b"FCSM"
 VERSION = 2  # 2: EVENT frames carry the event kind and its rotors
 MAX_TEXT = 1024
 _HEADER = struct.Struct("<4sHHQ")
+HEADER_SIZE = _HEADER.size  # bytes: every frame starts with the header
 
 
 class Kind(IntEnum):

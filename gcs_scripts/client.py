@@ -184,7 +184,8 @@ class Vehicle:
         self.samples: list[Sample] | None = None  # set to [] to record LOCAL_POSITION_NED samples
         self.on_message: Callable[[object], None] | None = None  # the script's own hook, called on every message
         self._waiters: list[Callable[[object], None]] = []  # wait_message's hooks (leave on_message alone)
-        self._last_beat = 0.0
+        self.last_heartbeat_s = 0.0  # wall time (monotonic s) of the last GCS heartbeat sent
+        self.heartbeats = True  # False: send none (a ground station gone silent, for data-link-loss tests)
 
     def __enter__(self) -> Vehicle:
         return self
@@ -206,8 +207,8 @@ class Vehicle:
 
     def _beat(self) -> None:
         now = time.monotonic()
-        if now - self._last_beat >= 1.0:
-            self._last_beat = now
+        if self.heartbeats and now - self.last_heartbeat_s >= 1.0:
+            self.last_heartbeat_s = now
             self.conn.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE)
 
     def _on(self, msg) -> None:

@@ -1,8 +1,232 @@
-"""The `fcsim_sitl` fixture (one fcsim instance on free ports per test) comes from fcsim.testing; BLAS kernels are
+"""Shared by the tests: the `fcsim_sitl` fixture (fcsim.testing), one instance allocator for every test that starts
+processes (`instances`), the processes of an instance as /proc shows them (in this test's network namespace only),
+waiting on observable state, SITL processes started as a user would, and wire frames to send. BLAS kernels are
 pinned before numpy loads, as the command line pins them (firmware_py/numerics.py)."""
+
+# ruff: noqa: E402  (the kernels are pinned before numpy is imported)
+from __future__ import annotations
+
+import os
 
 from firmware_py.numerics import pin_blas_kernels
 
 pin_blas_kernels()
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+import re
+import signal
+import struct
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager, suppress
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fcsim.sitl.launcher import Instance, InstanceConfig
+from firmware_py import wire
+from firmware_py.frames import ActuatorFrame, SensorFrame
+from firmware_py.transport import Inbox, key, open_session, zenoh_port
 
 pytest_plugins = ["fcsim.testing"]
+
+REPO = Path(__file__).resolve().parent.parent
+CHILD_MODULES = ("firmware_py.process", "fcsim.sitl.physics_process", "firmware_py.mavlink.server")
+HEADER = wire.HEADER_SIZE  # bytes
+STARTUP_S = 90.0  # two Python processes importing numpy, scipy, numba: seen over 30 s on a loaded 2-core machine
+
+
+# --- processes of an instance, from /proc --------------------------------------------------------------------------
+def _network_namespace(pid: int | str) -> str | None:
+    try:
+        return os.readlink(f"/proc/{pid}/ns/net")
+    except OSError:
+        return None
+
+
+def _processes() -> Iterator[tuple[int, list[str]]]:
+    """(pid, argv) of every live process in this test's network namespace (zombies have exited: left out). A test
+    run in a namespace of its own (its own loopback and ports) does not see another run's instances of the same
+    numbers."""
+    mine = _network_namespace("self")
+    for entry in os.scandir("/proc"):
+        if not entry.name.isdigit():
+            continue
+        try:
+            with open(f"/proc/{entry.name}/stat", "rb") as f:
+                stat = f.read()
+            with open(f"/proc/{entry.name}/cmdline", "rb") as f:
+                raw = f.read()
+        except OSError:
+            continue
+        if _network_namespace(entry.name) != mine:
+            continue
+        if stat[stat.rindex(b")") + 2 :][:1] in (b"Z", b"X") or not raw:
+            continue
+        yield int(entry.name), [a.decode(errors="replace") for a in raw.split(b"\0") if a]
+
+
+def instance_pids(instance: int) -> dict[int, str]:
+    """pid -> command line of every process of this instance: the physics, the flight controller, its MAVLink
+    endpoint and any `fcsim sitl` launcher."""
+    found = {}
+    for pid, argv in _processes():
+        if pid == os.getpid() or "--instance" not in argv:
+            continue
+        i = argv.index("--instance")
+        if i + 1 >= len(argv) or argv[i + 1] != str(instance):
+            continue
+        if any(m in argv for m in CHILD_MODULES) or ("fcsim.cli" in argv and "sitl" in argv):
+            found[pid] = " ".join(argv)
+    return found
+
+
+def wait_for(predicate: Callable[[], object], timeout: float, interval: float = 0.01,
+             what: str | Callable[[], str] = "") -> float:
+    """Poll until predicate() is true; return the seconds waited. Fails the test after timeout (saying what)."""
+    start = time.monotonic()
+    while not predicate():
+        if time.monotonic() - start > timeout:
+            pytest.fail(f"timed out after {timeout:g} s waiting for {what() if callable(what) else what}")
+        time.sleep(interval)
+    return time.monotonic() - start
+
+
+def wait_gone(instance: int, timeout: float) -> float:
+    return wait_for(lambda: not instance_pids(instance), timeout, 0.005,
+                    lambda: f"the processes of instance {instance} to end: {instance_pids(instance)}")
+
+
+@pytest.fixture
+def instances():
+    """claim() -> a free instance number (fcsim.testing.free_instance: every port it would use is free), checked
+    idle; at teardown kills (by pid) and reports anything the test left, and hands the number back."""
+    from fcsim.testing import free_instance, release_instance  # the plugin (imported by pytest, not here first)
+
+    claimed: list[int] = []
+
+    def claim() -> int:
+        n = free_instance()
+        busy = instance_pids(n)
+        assert not busy, f"instance {n} is busy: {busy}"
+        claimed.append(n)
+        return n
+
+    yield claim
+    leftovers = {}
+    for n in claimed:
+        deadline = time.monotonic() + 5.0
+        while instance_pids(n) and time.monotonic() < deadline:
+            time.sleep(0.02)
+        left = instance_pids(n)
+        for pid in left:
+            with suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGKILL)
+        if left:
+            leftovers[n] = left
+        release_instance(n)
+    assert not leftovers, f"processes left behind: {leftovers}"
+
+
+def text(path: Path) -> str:
+    return path.read_text(errors="replace") if path.exists() else ""
+
+
+def children_up(errlog: Path) -> bool:
+    """Both processes print their first line once their zenoh session is open."""
+    t = text(errlog)
+    return "[fc] instance" in t and "[physics] instance" in t
+
+
+@contextmanager
+def probe(instance: int):
+    """Our own zenoh session, connected to both processes of the instance (as a third peer would)."""
+    session = open_session([], [f"tcp/127.0.0.1:{zenoh_port(instance, role)}" for role in ("physics", "fc")])
+    try:
+        yield session
+    finally:
+        session.close()
+
+
+def wait_exchanging(instance: int, timeout: float = STARTUP_S) -> None:
+    """Until actuator frames (answers to sensor frames) flow on the instance's keys."""
+    with probe(instance) as session:
+        answers = Inbox(session, key(instance, "actuators"))
+        deadline = time.monotonic() + timeout
+        got = 0
+        while got < 10:
+            assert time.monotonic() < deadline, f"instance {instance}: no lockstep exchange within {timeout:g} s"
+            if answers.get(0.5) is not None:
+                got += 1
+
+
+@contextmanager
+def service(instance: int, errlog: Path, tmp: Path, speed: str = "1", mode: str = "lockstep"):
+    """An Instance in service mode (no scenario: on the ground until stopped), its stderr to errlog."""
+    with open(errlog, "wb") as err:
+        inst = Instance(InstanceConfig(instance, mode=mode, speed=speed, scenario=None), tmp, stderr=err)
+        try:
+            inst.start()
+            wait_for(lambda: children_up(errlog), STARTUP_S, what=f"both processes of instance {instance}")
+            wait_exchanging(instance)
+            yield inst
+        finally:
+            inst.stop()
+
+
+def launch_sitl(instance: int, tmp: Path, *extra: str) -> tuple[subprocess.Popen, Path, Path]:
+    """`fcsim sitl --instance N` in its own session (process group), as from a terminal; stdout, stderr to files."""
+    out, err = tmp / f"sitl{instance}.out", tmp / f"sitl{instance}.err"
+    with open(out, "wb") as fo, open(err, "wb") as fe:
+        proc = subprocess.Popen([sys.executable, "-m", "fcsim.cli", "sitl", "--instance", str(instance), *extra],
+                                stdout=fo, stderr=fe, stdin=subprocess.DEVNULL, cwd=REPO, start_new_session=True)
+    return proc, out, err
+
+
+def wait_sitl_up(proc: subprocess.Popen, out: Path, err: Path) -> None:
+    def up() -> bool:
+        assert proc.poll() is None, f"fcsim sitl exited with {proc.returncode}:\n{text(err)}"
+        return "Ctrl-C stops" in text(out) and children_up(err)
+
+    wait_for(up, STARTUP_S, what="fcsim sitl to come up")
+
+
+def physics_sim_time(errlog: Path) -> float:
+    """The sim time the physics process reports at its end ("done: ...; sim time X s")."""
+    m = re.search(r"sim time ([0-9.]+) s in", text(errlog))
+    assert m, f"no end-of-run line from the physics process:\n{text(errlog)}"
+    return float(m.group(1))
+
+
+
+# --- wire frames -------------------------------------------------------------------------------------------------
+def sensor_frame(seq: int = 7, position: tuple[float, float, float] = (0.0, 0.0, 0.1)) -> SensorFrame:
+    return SensorFrame(seq, 0.014, np.array(position), np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]),
+                       np.array([0.01, -0.02, 0.03]), np.array([0.0, 0.0, 9.81]), np.array([1.0, 2.0, 3.0, 4.0]))
+
+
+def actuator_frame(seq: int = 7, thrust: tuple[float, ...] = (1.0, 2.0, 3.0, 4.0)) -> ActuatorFrame:
+    return ActuatorFrame(seq, np.array(thrust, dtype=float), True, True, 3, 2, np.array([0.1, 0.2, 0.97]),
+                         np.array([0.0, 0.3, 0.95]))
+
+
+def bad_variants(good: bytes, kind: wire.Kind, non_finite: bytes) -> list[tuple[bytes, str]]:
+    """(payload, the reason the receiver must log) for one frame kind."""
+    other = wire.encode_fault(wire.FaultCommand(1, 0.5))
+    body = len(good) - HEADER
+    return [
+        (b"\x00garbage", f"8 bytes is shorter than the {HEADER}-byte header"),
+        (b"XXXX" + good[4:], "bad magic"),
+        (good[:4] + struct.pack("<H", 99) + good[6:], "wire version 99"),
+        (other, f"expected a {kind.name} frame, got kind 3"),
+        (good[:-5], f"body of {body - 5} bytes, expected {body}"),
+        (good + b"\x00", f"body of {body + 1} bytes, expected {body}"),
+        (non_finite, "non-finite"),
+    ]
+
+

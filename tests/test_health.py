@@ -13,7 +13,7 @@ import sys
 import time
 
 import pytest
-from test_sitl import REPO, instance_pids, start_sitl, text, wait_exchanging, wait_for, wait_gone, wait_sitl_up
+from conftest import REPO, instance_pids, launch_sitl, text, wait_exchanging, wait_for, wait_gone, wait_sitl_up
 
 from fcsim.testing import free_instance
 
@@ -26,7 +26,7 @@ def health(instance: int, timeout_s: float = 2.0) -> subprocess.CompletedProcess
 def test_health_turns_unhealthy_when_the_physics_dies_and_the_launcher_waits(tmp_path):
     n = free_instance()
     assert not instance_pids(n)
-    proc, out, err = start_sitl(n, tmp_path, "--after-failure", "wait", "--no-mavlink")
+    proc, out, err = launch_sitl(n, tmp_path, "--after-failure", "wait", "--no-mavlink")
     try:
         wait_sitl_up(proc, out, err)
         wait_exchanging(n)

@@ -247,8 +247,8 @@ def test_offboard_and_its_loss_then_data_link_loss_failsafes():
         v.wait(lambda: v.mode == "OFFBOARD", 1.5, "HEARTBEAT (1 Hz) to show OFFBOARD")
         v.wait(lambda: v.mode == "LOITER", 3.0, "the offboard-loss failsafe to hold")  # setpoints stopped
         assert any("offboard setpoints lost" in t for _, _, t in v.statustexts)
-        v._beat = lambda: None  # the ground station goes silent
-        silent = v._last_beat  # wall time of its last heartbeat
+        v.heartbeats = False  # the ground station goes silent
+        silent = v.last_heartbeat_s  # wall time of its last heartbeat
         v.wait(lambda: v.mode == "LAND", 10.0, "the data-link-loss failsafe to land")
         # Wall clock, at --speed 2: COM_DL_LOSS_T after the last heartbeat, seen in the vehicle's next (1 Hz) one.
         assert 5.0 <= time.monotonic() - silent <= 6.5

@@ -6,7 +6,7 @@ import os
 import subprocess
 import sys
 
-from firmware_py.numerics import PINNED_CORE, _has_avx2_fma
+from firmware_py.numerics import PINNED_CORE, has_avx2_fma
 
 CODE = "from firmware_py.numerics import pin_blas_kernels; print(pin_blas_kernels())"
 
@@ -18,5 +18,5 @@ def run(env: dict) -> str:
 
 def test_the_kernels_are_pinned_on_a_cpu_that_runs_them() -> None:
     env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_CORETYPE"}
-    assert run(env) == (PINNED_CORE if _has_avx2_fma() else "None")
+    assert run(env) == (PINNED_CORE if has_avx2_fma() else "None")
     assert run({**env, "OPENBLAS_CORETYPE": "Zen"}) == "Zen"

@@ -156,17 +156,17 @@ def test_autopilot_enters_offboard_on_an_attitude_stream_and_loses_it() -> None:
     fc = flying_controller()
     params = ParamStore()
     autopilot = Autopilot(fc, params, Bridge(), send_fault=lambda rotor, value, announce: None)
-    assert autopilot._do_attitude_setpoint(LEVEL_HOVER)[0] == mavlink.MAV_RESULT_ACCEPTED
+    assert autopilot.execute("attitude_setpoint", LEVEL_HOVER)[0] == mavlink.MAV_RESULT_ACCEPTED
     assert fc.mode is FlightMode.HOLD  # a setpoint alone does not switch modes
-    assert autopilot._do_offboard()[0] == mavlink.MAV_RESULT_ACCEPTED
+    assert autopilot.execute("offboard")[0] == mavlink.MAV_RESULT_ACCEPTED
     assert fc.commander.attitude_target is LEVEL_HOVER
     tilted = AttitudeTarget((math.cos(0.05), 0.0, math.sin(0.05), 0.0), None)
-    autopilot._do_attitude_setpoint(tilted)
+    autopilot.execute("attitude_setpoint", tilted)
     assert fc.commander.attitude_target is tilted
     autopilot.watch.last_setpoint_wall_s = -1e9  # the stream stopped long ago (COM_OF_LOSS_T)
     autopilot.service()
     assert fc.mode is FlightMode.HOLD
-    assert autopilot._do_offboard()[0] == mavlink.MAV_RESULT_DENIED  # the lost stream does not count any more
+    assert autopilot.execute("offboard")[0] == mavlink.MAV_RESULT_DENIED  # the lost stream does not count any more
 
 
 # --- closed loop, in-process ----------------------------------------------------------------------------------

@@ -9,7 +9,7 @@ import numpy as np
 
 from fcsim.flightlog import COLUMNS, INDEX, FlightLog
 from fcsim.physics import dynamics as dyn
-from fcsim.runner import FLIGHT_AREA_M, _fill_row, _state_checks
+from fcsim.runner import FLIGHT_AREA_M, fill_log_row, state_checks
 
 
 def _plain_checks(s: np.ndarray) -> tuple[bool, bool]:
@@ -18,7 +18,7 @@ def _plain_checks(s: np.ndarray) -> tuple[bool, bool]:
         return (not math.isfinite(float(s.sum())), bool(max(abs(s[0]), abs(s[1]), abs(s[2])) > FLIGHT_AREA_M))
 
 
-def test_state_checks_agree_with_numpy_including_overflow() -> None:
+def teststate_checks_agree_with_numpy_including_overflow() -> None:
     rng = np.random.default_rng(7)
     states = [rng.standard_normal(dyn.STATE_SIZE) * 10.0 ** rng.integers(-3, 3, dyn.STATE_SIZE)
               for _ in range(2000)]
@@ -31,16 +31,16 @@ def test_state_checks_agree_with_numpy_including_overflow() -> None:
     flipped = np.zeros(dyn.STATE_SIZE)
     flipped[7] = 1.0  # 180 deg about x
     for s in [*states, huge, finite, nan, flipped, -huge]:
-        assert _state_checks(s) == _plain_checks(s)
+        assert state_checks(s) == _plain_checks(s)
 
 
-def test_fill_row_writes_the_named_columns_in_place() -> None:
+def testfill_log_row_writes_the_named_columns_in_place() -> None:
     log = FlightLog()
     for _ in range(1025):  # past the first growth
         log.next_row()
     state = np.arange(dyn.STATE_SIZE, dtype=float)
     lam = np.array([1.0, 0.5, 0.0, 1.0])
-    _fill_row(log.next_row(), 1.5, state, np.array([7.0, 8.0, 9.0]), lam, 0.5, np.array([1.0, 2.0, 3.0, 4.0]),
+    fill_log_row(log.next_row(), 1.5, state, np.array([7.0, 8.0, 9.0]), lam, 0.5, np.array([1.0, 2.0, 3.0, 4.0]),
               np.array([0.1, 0.2, 0.3]), np.array([0.4, 0.5, 0.6]), 2)
     assert len(log) == 1026
     row = dict(zip(COLUMNS, log.data[-1], strict=True))

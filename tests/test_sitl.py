@@ -1,8 +1,8 @@
-"""The SITL service (issue 3): the physics and flight-controller processes over zenoh on loopback, no mocks.
+"""The SITL service: the physics and flight-controller processes over zenoh on loopback, no mocks.
 
-Every test uses its own instance number (20 and up: ports 7647..), so tests never share ports or keys, and
-checks that no process of its instance is left behind (the `instances` fixture also kills and reports any).
-The wire-frame unit tests at the end need no process.
+Every test takes free instance numbers from the `instances` fixture (conftest.py), so tests never share ports or
+keys, and checks that no process of its instance is left behind (the fixture also kills and reports any). The
+wire-frame unit tests at the end need no process.
 """
 
 from __future__ import annotations
@@ -19,193 +19,42 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager, suppress
-from pathlib import Path
+from contextlib import suppress
 
 import numpy as np
 import pytest
+from conftest import (
+    HEADER,
+    REPO,
+    STARTUP_S,
+    actuator_frame,
+    bad_variants,
+    instance_pids,
+    launch_sitl,
+    physics_sim_time,
+    probe,
+    sensor_frame,
+    service,
+    text,
+    wait_exchanging,
+    wait_for,
+    wait_gone,
+    wait_sitl_up,
+)
 
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-os.environ.setdefault("OMP_NUM_THREADS", "1")
-os.environ.setdefault("MPLBACKEND", "Agg")
-
-from fcsim import metrics  # noqa: E402
-from fcsim.cli import main as fcsim_main  # noqa: E402
-from fcsim.runner import run_scenario  # noqa: E402
-from fcsim.sitl.launcher import Instance, InstanceConfig, run_in_processes  # noqa: E402
-from firmware_py import wire  # noqa: E402
-from firmware_py.events import Event, EventKind  # noqa: E402
-from firmware_py.frames import ActuatorFrame, SensorFrame  # noqa: E402
-from firmware_py.transport import Inbox, key, open_session, publisher, zenoh_port  # noqa: E402
-
-REPO = Path(__file__).resolve().parent.parent
-CHILD_MODULES = ("firmware_py.process", "fcsim.sitl.physics_process", "firmware_py.mavlink.server")
-HEADER = wire._HEADER.size  # bytes
-STARTUP_S = 30.0  # generous: two Python processes importing numpy, scipy, numba on a loaded 2-core machine
-
-
-# --- processes of an instance, from /proc --------------------------------------------------------------------------
-def _network_namespace(pid: int | str) -> str | None:
-    try:
-        return os.readlink(f"/proc/{pid}/ns/net")
-    except OSError:
-        return None
-
-
-def _processes() -> Iterator[tuple[int, list[str]]]:
-    """(pid, argv) of every live process in this test's network namespace (zombies have exited: left out). A test
-    run in a namespace of its own (its own loopback and ports) does not see another run's instances of the same
-    numbers."""
-    mine = _network_namespace("self")
-    for entry in os.scandir("/proc"):
-        if not entry.name.isdigit():
-            continue
-        try:
-            with open(f"/proc/{entry.name}/stat", "rb") as f:
-                stat = f.read()
-            with open(f"/proc/{entry.name}/cmdline", "rb") as f:
-                raw = f.read()
-        except OSError:
-            continue
-        if _network_namespace(entry.name) != mine:
-            continue
-        if stat[stat.rindex(b")") + 2 :][:1] in (b"Z", b"X") or not raw:
-            continue
-        yield int(entry.name), [a.decode(errors="replace") for a in raw.split(b"\0") if a]
-
-
-def instance_pids(instance: int) -> dict[int, str]:
-    """pid -> command line of every process of this instance: the physics, the flight controller, its MAVLink
-    endpoint and any `fcsim sitl` launcher."""
-    found = {}
-    for pid, argv in _processes():
-        if pid == os.getpid() or "--instance" not in argv:
-            continue
-        i = argv.index("--instance")
-        if i + 1 >= len(argv) or argv[i + 1] != str(instance):
-            continue
-        if any(m in argv for m in CHILD_MODULES) or ("fcsim.cli" in argv and "sitl" in argv):
-            found[pid] = " ".join(argv)
-    return found
-
-
-def wait_for(predicate: Callable[[], object], timeout: float, interval: float = 0.01,
-             what: str | Callable[[], str] = "") -> float:
-    """Poll until predicate() is true; return the seconds waited. Fails the test after timeout (saying what)."""
-    start = time.monotonic()
-    while not predicate():
-        if time.monotonic() - start > timeout:
-            pytest.fail(f"timed out after {timeout:g} s waiting for {what() if callable(what) else what}")
-        time.sleep(interval)
-    return time.monotonic() - start
-
-
-def wait_gone(instance: int, timeout: float) -> float:
-    return wait_for(lambda: not instance_pids(instance), timeout, 0.005,
-                    lambda: f"the processes of instance {instance} to end: {instance_pids(instance)}")
-
-
-@pytest.fixture
-def instances():
-    """claim(n) -> n: checks instance n is idle; at teardown kills (by pid) and reports anything it left."""
-    claimed: list[int] = []
-
-    def claim(n: int) -> int:
-        busy = instance_pids(n)
-        assert not busy, f"instance {n} is busy: {busy}"
-        claimed.append(n)
-        return n
-
-    yield claim
-    leftovers = {}
-    for n in claimed:
-        deadline = time.monotonic() + 5.0
-        while instance_pids(n) and time.monotonic() < deadline:
-            time.sleep(0.02)
-        left = instance_pids(n)
-        for pid in left:
-            with suppress(ProcessLookupError):
-                os.kill(pid, signal.SIGKILL)
-        if left:
-            leftovers[n] = left
-    assert not leftovers, f"processes left behind: {leftovers}"
-
-
-def text(path: Path) -> str:
-    return path.read_text(errors="replace") if path.exists() else ""
-
-
-def children_up(errlog: Path) -> bool:
-    """Both processes print their first line once their zenoh session is open."""
-    t = text(errlog)
-    return "[fc] instance" in t and "[physics] instance" in t
-
-
-@contextmanager
-def probe(instance: int):
-    """Our own zenoh session, connected to both processes of the instance (as a third peer would)."""
-    session = open_session([], [f"tcp/127.0.0.1:{zenoh_port(instance, role)}" for role in ("physics", "fc")])
-    try:
-        yield session
-    finally:
-        session.close()
-
-
-def wait_exchanging(instance: int, timeout: float = STARTUP_S) -> None:
-    """Until actuator frames (answers to sensor frames) flow on the instance's keys."""
-    with probe(instance) as session:
-        answers = Inbox(session, key(instance, "actuators"))
-        deadline = time.monotonic() + timeout
-        got = 0
-        while got < 10:
-            assert time.monotonic() < deadline, f"instance {instance}: no lockstep exchange within {timeout:g} s"
-            if answers.get(0.5) is not None:
-                got += 1
-
-
-@contextmanager
-def service(instance: int, errlog: Path, tmp: Path, speed: str = "1", mode: str = "lockstep"):
-    """An Instance in service mode (no scenario: on the ground until stopped), its stderr to errlog."""
-    with open(errlog, "wb") as err:
-        inst = Instance(InstanceConfig(instance, mode=mode, speed=speed, scenario=None), tmp, stderr=err)
-        try:
-            inst.start()
-            wait_for(lambda: children_up(errlog), STARTUP_S, what=f"both processes of instance {instance}")
-            wait_exchanging(instance)
-            yield inst
-        finally:
-            inst.stop()
-
-
-def start_sitl(instance: int, tmp: Path, *extra: str) -> tuple[subprocess.Popen, Path, Path]:
-    """`fcsim sitl --instance N` in its own session (process group), as from a terminal; stdout, stderr to files."""
-    out, err = tmp / f"sitl{instance}.out", tmp / f"sitl{instance}.err"
-    with open(out, "wb") as fo, open(err, "wb") as fe:
-        proc = subprocess.Popen([sys.executable, "-m", "fcsim.cli", "sitl", "--instance", str(instance), *extra],
-                                stdout=fo, stderr=fe, stdin=subprocess.DEVNULL, cwd=REPO, start_new_session=True)
-    return proc, out, err
-
-
-def wait_sitl_up(proc: subprocess.Popen, out: Path, err: Path) -> None:
-    def up() -> bool:
-        assert proc.poll() is None, f"fcsim sitl exited with {proc.returncode}:\n{text(err)}"
-        return "Ctrl-C stops" in text(out) and children_up(err)
-
-    wait_for(up, STARTUP_S, what="fcsim sitl to come up")
-
-
-def physics_sim_time(errlog: Path) -> float:
-    """The sim time the physics process reports at its end ("done: ...; sim time X s")."""
-    m = re.search(r"sim time ([0-9.]+) s in", text(errlog))
-    assert m, f"no end-of-run line from the physics process:\n{text(errlog)}"
-    return float(m.group(1))
+from fcsim import metrics
+from fcsim.cli import main as fcsim_main
+from fcsim.runner import run_scenario
+from fcsim.sitl.launcher import run_in_processes
+from firmware_py import wire
+from firmware_py.events import Event, EventKind
+from firmware_py.transport import Inbox, key, publisher, zenoh_port
 
 
 # --- 1, 2: determinism: through the processes = in-process --------------------------------------------------------
-@pytest.mark.parametrize(("scenario", "seed", "instance"), [("paper-case1", 0, 20), ("paper-case2", 7, 24)])
-def test_lockstep_processes_match_in_process_runner(instances, scenario, seed, instance):
-    instances(instance)
+@pytest.mark.parametrize(("scenario", "seed"), [("paper-case1", 0), ("paper-case2", 7)])
+def test_lockstep_processes_match_in_process_runner(instances, scenario, seed):
+    instance = instances()
     ref = run_scenario(scenario, seed=seed)
     started = time.perf_counter()
     run = run_in_processes(scenario, seed=seed, instance=instance, speed="max", stderr=subprocess.DEVNULL)
@@ -227,7 +76,7 @@ def test_lockstep_processes_match_in_process_runner(instances, scenario, seed, i
 
 
 def test_three_instances_at_once_match_a_solo_run(instances):
-    numbers = [instances(n) for n in (21, 22, 23)]
+    numbers = [instances() for _ in range(3)]
     solo = run_scenario("paper-case1")
     results: dict[int, object] = {}
 
@@ -254,7 +103,7 @@ def test_three_instances_at_once_match_a_solo_run(instances):
 
 # --- 3: process faults ---------------------------------------------------------------------------------------------
 def test_physics_killed_is_detected_by_the_flight_controller_within_200ms(instances, tmp_path):
-    n = instances(25)
+    n = instances()
     errlog = tmp_path / "stderr.log"
     with service(n, errlog, tmp_path) as inst:
         physics, fc = inst.procs["physics"], inst.procs["flight controller"]
@@ -275,7 +124,7 @@ def test_physics_killed_is_detected_by_the_flight_controller_within_200ms(instan
 
 
 def test_flight_controller_killed_is_detected_and_named(instances, tmp_path):
-    n = instances(26)
+    n = instances()
     errlog = tmp_path / "stderr.log"
     with service(n, errlog, tmp_path) as inst:
         physics, fc = inst.procs["physics"], inst.procs["flight controller"]
@@ -295,7 +144,7 @@ def test_flight_controller_killed_is_detected_and_named(instances, tmp_path):
 
 
 def test_mavlink_endpoint_killed_stops_the_instance_and_is_named(instances, tmp_path):
-    n = instances(35)
+    n = instances()
     errlog = tmp_path / "stderr.log"
     with service(n, errlog, tmp_path) as inst:
         endpoint = next(pid for pid, cmd in instance_pids(n).items() if "firmware_py.mavlink.server" in cmd)
@@ -309,7 +158,7 @@ def test_mavlink_endpoint_killed_stops_the_instance_and_is_named(instances, tmp_
 
 
 def test_launcher_names_a_killed_flight_controller_at_once(instances, tmp_path):
-    n = instances(34)
+    n = instances()
     errlog = tmp_path / "stderr.log"
     with service(n, errlog, tmp_path) as inst:
         os.kill(inst.procs["flight controller"].pid, signal.SIGKILL)
@@ -326,10 +175,10 @@ def test_launcher_names_a_killed_flight_controller_at_once(instances, tmp_path):
     wait_gone(n, 10.0)
 
 
-@pytest.mark.parametrize(("instance", "signame", "to_group"), [(27, "SIGINT", True), (28, "SIGTERM", False)])
-def test_fcsim_sitl_stops_cleanly_on_ctrl_c_and_sigterm(instances, tmp_path, instance, signame, to_group):
-    n = instances(instance)
-    proc, out, err = start_sitl(n, tmp_path)
+@pytest.mark.parametrize(("signame", "to_group"), [("SIGINT", True), ("SIGTERM", False)])
+def test_fcsim_sitl_stops_cleanly_on_ctrl_c_and_sigterm(instances, tmp_path, signame, to_group):
+    n = instances()
+    proc, out, err = launch_sitl(n, tmp_path)
     try:
         wait_sitl_up(proc, out, err)
         wait_exchanging(n)
@@ -372,7 +221,7 @@ def test_make_sitl_in_a_terminal_stops_on_ctrl_c_and_make_exits_0(instances):
     """The quick start as typed: `make sitl` in a terminal, then Ctrl-C. The terminal signals its foreground
     process group; make would die of a SIGINT (status 130), so the launcher takes the foreground for itself (and
     ignores Ctrl-Z, which would stop it alone and leave make waiting)."""
-    n = instances(47)
+    n = instances()
     pid, terminal = pty.fork()
     if pid == 0:  # the child: a new session with the pseudo-terminal as its controlling terminal
         os.environ["FCSIM_INSTANCE"] = str(n)
@@ -413,8 +262,8 @@ def test_make_sitl_in_a_terminal_stops_on_ctrl_c_and_make_exits_0(instances):
 
 def test_fcsim_sitl_ctrl_c_while_starting_exits_0(instances, tmp_path):
     """Ctrl-C while the launcher is still importing (before its processes are up) is a clean stop too."""
-    n = instances(33)
-    proc, out, err = start_sitl(n, tmp_path)
+    n = instances()
+    proc, out, err = launch_sitl(n, tmp_path)
     try:
         # numpy is loaded once the launcher is inside `fcsim sitl` (importing the launcher module).
         def importing() -> bool:
@@ -434,8 +283,8 @@ def test_fcsim_sitl_ctrl_c_while_starting_exits_0(instances, tmp_path):
 
 
 def test_sigkill_of_the_launcher_takes_its_processes_down(instances, tmp_path):
-    n = instances(29)
-    proc, out, err = start_sitl(n, tmp_path)
+    n = instances()
+    proc, out, err = launch_sitl(n, tmp_path)
     try:
         wait_sitl_up(proc, out, err)
         wait_exchanging(n)
@@ -459,7 +308,7 @@ def test_sigkill_of_the_launcher_takes_its_processes_down(instances, tmp_path):
 def test_port_in_use_is_a_clear_error_not_a_hang(instances, role):
     import socket
 
-    n = instances(30)
+    n = instances()
     port = zenoh_port(n, role)
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind(("127.0.0.1", port))
@@ -481,38 +330,13 @@ def test_port_in_use_is_a_clear_error_not_a_hang(instances, role):
 
 
 # --- 5: bad frames -------------------------------------------------------------------------------------------------
-def _sensor_frame(seq: int = 7, position: tuple[float, float, float] = (0.0, 0.0, 0.1)) -> SensorFrame:
-    return SensorFrame(seq, 0.014, np.array(position), np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]),
-                       np.array([0.01, -0.02, 0.03]), np.array([0.0, 0.0, 9.81]), np.array([1.0, 2.0, 3.0, 4.0]))
-
-
-def _actuator_frame(seq: int = 7, thrust: tuple[float, ...] = (1.0, 2.0, 3.0, 4.0)) -> ActuatorFrame:
-    return ActuatorFrame(seq, np.array(thrust, dtype=float), True, True, 3, 2, np.array([0.1, 0.2, 0.97]),
-                         np.array([0.0, 0.3, 0.95]))
-
-
-def _bad_variants(good: bytes, kind: wire.Kind, non_finite: bytes) -> list[tuple[bytes, str]]:
-    """(payload, the reason the receiver must log) for one frame kind."""
-    other = wire.encode_fault(wire.FaultCommand(1, 0.5))
-    body = len(good) - HEADER
-    return [
-        (b"\x00garbage", f"8 bytes is shorter than the {HEADER}-byte header"),
-        (b"XXXX" + good[4:], "bad magic"),
-        (good[:4] + struct.pack("<H", 99) + good[6:], "wire version 99"),
-        (other, f"expected a {kind.name} frame, got kind 3"),
-        (good[:-5], f"body of {body - 5} bytes, expected {body}"),
-        (good + b"\x00", f"body of {body + 1} bytes, expected {body}"),
-        (non_finite, "non-finite"),
-    ]
-
-
 def test_bad_frames_are_rejected_with_a_reason_and_the_processes_keep_running(instances, tmp_path):
-    n = instances(31)
+    n = instances()
     errlog = tmp_path / "stderr.log"
-    bad_sensors = _bad_variants(wire.encode_sensors(_sensor_frame()), wire.Kind.SENSORS,
-                                wire.encode_sensors(_sensor_frame(position=(math.nan, 0.0, 0.0))))
-    bad_actuators = _bad_variants(wire.encode_actuators(_actuator_frame(), 0.014), wire.Kind.ACTUATORS,
-                                  wire.encode_actuators(_actuator_frame(thrust=(1.0, math.inf, 1.0, 1.0)), 0.014))
+    bad_sensors = bad_variants(wire.encode_sensors(sensor_frame()), wire.Kind.SENSORS,
+                                wire.encode_sensors(sensor_frame(position=(math.nan, 0.0, 0.0))))
+    bad_actuators = bad_variants(wire.encode_actuators(actuator_frame(), 0.014), wire.Kind.ACTUATORS,
+                                  wire.encode_actuators(actuator_frame(thrust=(1.0, math.inf, 1.0, 1.0)), 0.014))
     bad_faults = [
         (wire.encode_fault(wire.FaultCommand(7, 0.0)), "FAULT: rotor 7 is not 1..4"),
         (wire.encode_fault(wire.FaultCommand(2, 1.5)), "FAULT: effectiveness 1.5 is not within [0, 1]"),
@@ -562,7 +386,7 @@ def test_bad_frames_are_rejected_with_a_reason_and_the_processes_keep_running(in
 
 # --- 6: scenarios through the processes from the command line -----------------------------------------------------
 def test_fcsim_scenario_processes_matches_in_process(instances, tmp_path, capsys):
-    n = instances(32)
+    n = instances()
     args = ["scenario", "hover-loss-4", "--json", "--no-plots"]
     assert fcsim_main([*args, "--out", str(tmp_path / "inproc")]) == 0
     inproc = json.loads(capsys.readouterr().out)
@@ -576,7 +400,7 @@ def test_fcsim_scenario_processes_matches_in_process(instances, tmp_path, capsys
 # --- wire frames (no process) --------------------------------------------------------------------------------------
 def test_wire_sensors_round_trip():
     assert HEADER == 16  # magic, version, kind, seq (the module docstring says so)
-    frame = _sensor_frame(seq=123456789)
+    frame = sensor_frame(seq=123456789)
     back = wire.decode_sensors(wire.encode_sensors(frame))
     assert back.seq == frame.seq and back.time_s == frame.time_s
     for name in ("position_m", "velocity_m_s", "attitude", "angular_rate_rad_s", "specific_force_m_s2",
@@ -609,7 +433,7 @@ def test_wire_sensors_from_the_simulators_readings_are_the_sensor_frames_bytes()
 
 
 def test_wire_actuators_round_trip():
-    frame = _actuator_frame(seq=2**40)
+    frame = actuator_frame(seq=2**40)
     back, t = wire.decode_actuators(wire.encode_actuators(frame, 12.5))
     assert t == 12.5 and back.seq == frame.seq
     assert np.array_equal(back.thrust_cmd_n, frame.thrust_cmd_n)
@@ -631,15 +455,15 @@ def test_wire_fault_and_event_round_trip():
 @pytest.mark.parametrize("kind", ["sensors", "actuators"])
 def test_wire_rejects_bad_frames_with_the_reason(kind):
     if kind == "sensors":
-        good = wire.encode_sensors(_sensor_frame())
-        bad = wire.encode_sensors(_sensor_frame(position=(0.0, math.inf, 0.0)))
+        good = wire.encode_sensors(sensor_frame())
+        bad = wire.encode_sensors(sensor_frame(position=(0.0, math.inf, 0.0)))
         decode, k = wire.decode_sensors, wire.Kind.SENSORS
     else:
-        good = wire.encode_actuators(_actuator_frame(), 0.0)
-        bad = wire.encode_actuators(_actuator_frame(thrust=(math.nan, 1.0, 1.0, 1.0)), 0.0)
+        good = wire.encode_actuators(actuator_frame(), 0.0)
+        bad = wire.encode_actuators(actuator_frame(thrust=(math.nan, 1.0, 1.0, 1.0)), 0.0)
         decode, k = wire.decode_actuators, wire.Kind.ACTUATORS
     decode(good)
-    for payload, why in _bad_variants(good, k, bad):
+    for payload, why in bad_variants(good, k, bad):
         with pytest.raises(wire.WireError, match=re.escape(why)):
             decode(payload)
     with pytest.raises(wire.WireError, match="kind 99"):
@@ -678,9 +502,9 @@ def test_wire_rejects_bad_fault_and_event_frames():
 def test_service_processes_lock_their_memory_when_allowed():
     """mlockall (MCL_ONFAULT) where CAP_IPC_LOCK or an unlimited RLIMIT_MEMLOCK allows it, so a page-out of idle
     memory never stalls a loop on a disk read; otherwise a clear sentence and nothing locked."""
-    code = ("from firmware_py.service import lock_memory, _has_capability, CAP_IPC_LOCK\n"
+    code = ("from firmware_py.service import lock_memory, has_capability, CAP_IPC_LOCK\n"
             "import resource\n"
-            "allowed = _has_capability(CAP_IPC_LOCK) or "
+            "allowed = has_capability(CAP_IPC_LOCK) or "
             "resource.getrlimit(resource.RLIMIT_MEMLOCK)[0] == resource.RLIM_INFINITY\n"
             "print(allowed, lock_memory(), sep='|')\n"
             "print(next(ln for ln in open('/proc/self/status') if ln.startswith('VmLck')))\n")

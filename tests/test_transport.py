@@ -2,7 +2,7 @@
 DELETEs that never leave the session and are never taken for frames; the Unix socket the two processes of an
 instance connect through.
 
-Zenoh sessions use instance 45 only (ports 7897, 7898).
+Zenoh sessions use free instance numbers from the `instances` fixture (conftest.py).
 """
 
 from __future__ import annotations
@@ -16,7 +16,6 @@ import time
 from collections.abc import Callable
 
 import pytest
-from test_sitl import instances  # noqa: F401 (a fixture)
 
 from firmware_py import transport
 from firmware_py.transport import (
@@ -30,16 +29,14 @@ from firmware_py.transport import (
     zenoh_port,
 )
 
-INSTANCE = 45
-
 
 @pytest.fixture
-def linked(instances):  # noqa: F811 (the fixture)
-    """(sender, receiver): two peer sessions on loopback, the receiver connected to the sender."""
-    n = instances(INSTANCE)
+def linked(instances):
+    """(sender, receiver, instance): two peer sessions on loopback, the receiver connected to the sender."""
+    n = instances()
     sender = open_session([f"tcp/127.0.0.1:{zenoh_port(n, 'physics')}"], [])
     receiver = open_session([f"tcp/127.0.0.1:{zenoh_port(n, 'fc')}"], [f"tcp/127.0.0.1:{zenoh_port(n, 'physics')}"])
-    yield sender, receiver
+    yield sender, receiver, n
     receiver.close()
     sender.close()
 
@@ -47,7 +44,7 @@ def linked(instances):  # noqa: F811 (the fixture)
 def _routed(linked, topic: str) -> tuple[Callable[[bytes], None], FrameInbox]:
     """(put on the sender, FrameInbox on the receiver) for a key, once probes show the subscription has reached the
     sender (the probes are then forgotten)."""
-    sender, receiver = linked
+    sender, receiver = linked[:2]
     inbox, put = FrameInbox(receiver, topic), publisher(sender, topic)
     deadline = time.monotonic() + 10.0
     while time.monotonic() < deadline:
@@ -60,7 +57,7 @@ def _routed(linked, topic: str) -> tuple[Callable[[bytes], None], FrameInbox]:
 
 
 def test_frames_arrive_in_order_and_a_late_one_wakes_a_sleeping_get(linked):
-    put, inbox = _routed(linked, key(INSTANCE, "sensors"))
+    put, inbox = _routed(linked, key(linked[2], "sensors"))
     for i in range(5):
         put(bytes([i]) * 8)
     assert [inbox.get(timeout=1.0) for _ in range(5)] == [bytes([i]) * 8 for i in range(5)]
@@ -72,8 +69,8 @@ def test_frames_arrive_in_order_and_a_late_one_wakes_a_sleeping_get(linked):
 
 
 def test_get_times_out_and_the_waking_deletes_stay_in_the_session(linked):
-    sender, receiver = linked
-    topic = key(INSTANCE, "actuators")
+    sender, receiver, n = linked
+    topic = key(n, "actuators")
     inbox = FrameInbox(receiver, topic)
     watcher = Inbox(sender, topic)  # sees whatever leaves the receiver's session on this key
     timeouts = []
@@ -91,13 +88,13 @@ def test_get_times_out_and_the_waking_deletes_stay_in_the_session(linked):
 
 def test_an_empty_payload_from_a_peer_is_a_frame_for_the_gate_to_reject(linked):
     """Only this session's own DELETEs wake; a peer's empty put reaches the loop, whose frame gate logs it."""
-    put, inbox = _routed(linked, key(INSTANCE, "sensors"))
+    put, inbox = _routed(linked, key(linked[2], "sensors"))
     put(b"")
     assert inbox.get(timeout=1.0) == b""
 
 
 def test_drain_keeps_the_newest_frames_when_the_ring_is_full(linked):
-    put, inbox = _routed(linked, key(INSTANCE, "sensors"))
+    put, inbox = _routed(linked, key(linked[2], "sensors"))
     count = transport.FRAME_RING + 10
     for i in range(count):
         put(i.to_bytes(2, "little"))
@@ -106,8 +103,8 @@ def test_drain_keeps_the_newest_frames_when_the_ring_is_full(linked):
     assert [int.from_bytes(p, "little") for p in got] == list(range(count - transport.FRAME_RING, count))
 
 
-def test_an_instance_connects_over_its_unix_socket_even_one_a_killed_process_left_behind(instances):  # noqa: F811
-    n = instances(INSTANCE)
+def test_an_instance_connects_over_its_unix_socket_even_one_a_killed_process_left_behind(instances):
+    n = instances()
     endpoint = unix_endpoint(zenoh_port(n, "physics"))
     killed = subprocess.run([sys.executable, "-c", "import os, signal\n"
                              "from firmware_py.transport import open_session\n"
@@ -119,8 +116,8 @@ def test_an_instance_connects_over_its_unix_socket_even_one_a_killed_process_lef
     _assert_linked(instance_session(n, "fc", lockstep=False), physics, key(n, "actuators"))
 
 
-def test_without_a_socket_directory_an_instance_connects_over_tcp(instances, tmp_path, monkeypatch):  # noqa: F811
-    n = instances(INSTANCE)
+def test_without_a_socket_directory_an_instance_connects_over_tcp(instances, tmp_path, monkeypatch):
+    n = instances()
     not_a_directory = tmp_path / "file"
     not_a_directory.write_text("")
     monkeypatch.setenv("XDG_RUNTIME_DIR", str(not_a_directory))

@@ -14,7 +14,7 @@ import time
 
 import numpy as np
 import pytest
-from test_sitl import HEADER, _bad_variants, _sensor_frame, instance_pids, instances, probe, service  # noqa: F401 (a fixture)
+from conftest import HEADER, bad_variants, sensor_frame
 
 from fcsim.physics.environment import TYPICAL_NOISE
 from fcsim.physics.simulator import Simulator
@@ -48,14 +48,14 @@ def test_wire_truth_round_trip():
 def test_wire_truth_rejects_bad_frames_with_the_reason():
     good = wire.encode_truth(_truth_frame())
     non_finite = wire.encode_truth(_truth_frame(position=(0.0, math.nan, 0.0)))
-    for payload, why in _bad_variants(good, wire.Kind.TRUTH, non_finite):
+    for payload, why in bad_variants(good, wire.Kind.TRUTH, non_finite):
         with pytest.raises(wire.WireError, match=re.escape(why)):
             wire.decode_truth(payload)
     with pytest.raises(wire.WireError, match="TRUTH: non-finite values"):
         wire.decode_truth(wire.encode_truth(_truth_frame(position=(math.inf, 0.0, 0.0))))
     # Same layout as SENSORS, but never taken for one, either way round.
     with pytest.raises(wire.WireError, match="expected a TRUTH frame, got kind 1"):
-        wire.decode_truth(wire.encode_sensors(_sensor_frame()))
+        wire.decode_truth(wire.encode_sensors(sensor_frame()))
     with pytest.raises(wire.WireError, match="expected a SENSORS frame, got kind 6"):
         wire.decode_sensors(good)
     with pytest.raises(wire.WireError, match="kind 99"):
@@ -123,10 +123,10 @@ def test_truth_frame_draws_no_random_numbers_and_changes_nothing():
 
 
 # --- the publisher that never waits --------------------------------------------------------------------------------
-def test_latest_publisher_never_waits_for_a_subscriber_that_stopped_reading(instances):  # noqa: F811 (the fixture)
+def test_latest_publisher_never_waits_for_a_subscriber_that_stopped_reading(instances):
     """A plain put to a peer that stops reading blocks once the socket buffers fill (the low-latency transport
     ignores congestion control DROP); LatestPublisher.put returns at once, and the other keys keep flowing."""
-    n = instances(43)
+    n = instances()
     ports = [zenoh_port(n, "physics"), zenoh_port(n, "fc"), zenoh_port(n, "physics") + 2]
     source = open_session([f"tcp/127.0.0.1:{ports[0]}"], [])
     stalled = open_session([f"tcp/127.0.0.1:{ports[1]}"], [f"tcp/127.0.0.1:{ports[0]}"])
@@ -152,7 +152,7 @@ def test_latest_publisher_never_waits_for_a_subscriber_that_stopped_reading(inst
             truth.put(payload)
             worst = max(worst, time.perf_counter() - started)
             if i % 100 == 0:
-                put_sensors(wire.encode_sensors(_sensor_frame(seq=i)))
+                put_sensors(wire.encode_sensors(sensor_frame(seq=i)))
         time.sleep(0.2)
         seqs = [wire.decode_sensors(p).seq for p in sensors.drain()]
         print(f"\n20000 puts to a stalled subscriber: worst put {worst * 1e6:.0f} us, {truth.dropped} replaced")

@@ -60,15 +60,20 @@ class Autopilot:
         c.disarm_after_landing_s = float(self.params.get("COM_DISARM_LAND"))
         c.cruise_speed_m_s = self.cruise_speed_m_s or float(self.params.get("MPC_XY_CRUISE"))
         for req in self.bridge.take_requests():
-            try:
-                result, text = getattr(self, f"_do_{req.verb}")(*req.args)
-            except CommandRefused as exc:
-                result, text = S.MAV_RESULT_DENIED, str(exc)
+            result, text = self.execute(req.verb, *req.args)
             if text:
                 self.bridge.events.put((S.MAV_SEVERITY_WARNING if result else S.MAV_SEVERITY_INFO, text))
             if req.reply is not None:
                 req.reply(result, text)
         self._failsafes()
+
+    def execute(self, verb: str, *args) -> tuple[int, str]:
+        """Carry out one request (a Request's verb and arguments) now: (MAV_RESULT, text for a STATUSTEXT or "");
+        a command the flight controller's state refuses is DENIED with its reason."""
+        try:
+            return getattr(self, f"_do_{verb}")(*args)
+        except CommandRefused as exc:
+            return S.MAV_RESULT_DENIED, str(exc)
 
     def publish(self, sensor: SensorFrame, act: ActuatorFrame, truth: TruthFrame | None = None) -> None:
         """After a tick: mission items reached and events for the endpoint, and the VehicleState when the bridge
