@@ -230,3 +230,54 @@ def bad_variants(good: bytes, kind: wire.Kind, non_finite: bytes) -> list[tuple[
     ]
 
 
+
+
+# --- flights flown once per test session ---------------------------------------------------------------------------
+Flight = tuple  # (fcsim.runner.RunResult, the FlightController after the run)
+
+
+@pytest.fixture(scope="session")
+def flights() -> Callable[..., Flight]:
+    """fly(scenario, controller="lqi", vehicle="mueller2014", seed=0) -> (run, the flight controller after it): each
+    in-process flight once per session, shared by every test that scores, compares or hashes it."""
+    from fcsim.runner import run_scenario
+
+    cache: dict[tuple[str, str, str, int], Flight] = {}
+
+    def fly(scenario: str, controller: str = "lqi", vehicle: str = "mueller2014", seed: int = 0) -> Flight:
+        key = (scenario, controller, vehicle, seed)
+        if key not in cache:
+            seen: list = []
+            run = run_scenario(scenario, controller=controller, vehicle=vehicle, seed=seed, on_controller=seen.append)
+            cache[key] = (run, seen[0])
+        return cache[key]
+
+    return fly
+
+
+# --- real-time tests: skipped, loudly, while the hypervisor steals the CPU -------------------------------------------
+STEAL_LIMIT = 0.05  # of a core: above it, a real-time loop's deadlines are the host's, not fcsim's
+
+
+def steal_fraction(window_s: float = 1.0) -> float | None:
+    """The share of one core the hypervisor took over the next window_s seconds (None: the kernel does not say)."""
+    from firmware_py.service import host_steal_s
+
+    before = host_steal_s()
+    time.sleep(window_s)
+    after = host_steal_s()
+    return None if before is None or after is None else (after - before) / window_s
+
+
+def skip_if_stolen(steal_s: float | None, seconds: float, what: str) -> None:
+    """Skip the running real-time test if the hypervisor took more than STEAL_LIMIT of a core over `seconds`."""
+    if steal_s is not None and seconds > 0 and steal_s / seconds > STEAL_LIMIT:
+        pytest.skip(f"REAL-TIME TEST SKIPPED ({what}): the hypervisor took {100 * steal_s / seconds:.0f} % of a core "
+                    f"(limit {100 * STEAL_LIMIT:.0f} %), so the loop's deadlines measure the host, not fcsim")
+
+
+def pytest_runtest_setup(item: pytest.Item) -> None:
+    if item.get_closest_marker("realtime") is not None:
+        stolen = steal_fraction()
+        if stolen is not None:
+            skip_if_stolen(stolen, 1.0, "before the test")

@@ -15,7 +15,6 @@ Each (scenario, controller, vehicle, seed) flies once per session (`flights`).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -34,23 +33,6 @@ CONTROLLERS = ("lqi", "mpc")
 HOVER_POINT = (0.0, 0.0, 2.0)
 
 Flight = tuple[RunResult, FlightController]
-
-
-@pytest.fixture(scope="module")
-def flights() -> Callable[..., Flight]:
-    """fly(scenario, controller, vehicle, seed) -> (run, the flight controller after the run), cached."""
-    cache: dict[tuple[str, str, str, int], Flight] = {}
-
-    def fly(scenario: str, controller: str, vehicle: str = "mueller2014", seed: int = 0) -> Flight:
-        key = (scenario, controller, vehicle, seed)
-        if key not in cache:
-            seen: list[FlightController] = []
-            run = run_scenario(scenario, controller=controller, vehicle=vehicle, seed=seed,
-                               on_controller=seen.append)
-            cache[key] = (run, seen[0])
-        return cache[key]
-
-    return fly
 
 
 def commands(run: RunResult) -> np.ndarray:

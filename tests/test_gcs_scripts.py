@@ -76,16 +76,15 @@ def mpc_sitl() -> Iterator[RunningSitl]:
 # Both cases and both controllers are covered by two flights (the four pairs are measured in
 # benchmarks/RESULTS.md: `python -m gcs_scripts.fly_paper --case C --json` against `fcsim sitl --controller K`).
 @pytest.mark.parametrize(("case", "controller"), [(1, "lqi"), (2, "mpc")])
-def test_fly_paper_reproduces_the_in_process_score(case: int, controller: str, request) -> None:
-    """Acceptance 2: the paper's scenario over MAVLink, scored from telemetry alone, within 10 % of in-process."""
+def test_fly_paper_reproduces_the_in_process_score(case: int, controller: str, request, flights) -> None:
+    """The paper's scenario over MAVLink, scored from telemetry alone, within 10 % of in-process."""
     from fcsim.metrics import score
-    from fcsim.runner import run_scenario
 
     instance = _on_the_ground(request.getfixturevalue("sitl" if controller == "lqi" else "mpc_sitl"))
     result = run_script("fly_paper", "--connect", instance.pymavlink_url, "--case", str(case), "--json")
     assert result.returncode == EXIT_OK, explain(result)
     flown = json.loads(result.stdout)
-    reference = score(run_scenario(f"paper-case{case}", controller=controller).log)
+    reference = score(flights(f"paper-case{case}", controller)[0].log)
     assert flown["samples"] == reference.samples == 2501 and flown["complete"]
     assert flown["mse3_m2"] == pytest.approx(reference.mse3, rel=0.10), (flown, reference.mse3)
     for axis in "xyz":  # each axis within 0.01 m^2 of in-process (the x step carries most of the score)

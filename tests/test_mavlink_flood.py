@@ -10,12 +10,15 @@ import math
 import subprocess
 import sys
 
+import pytest
+from conftest import skip_if_stolen
 from mavlink_helpers import ACK_LIMIT_S, timed_ack
 
 from fcsim.testing import start_sitl
 from gcs_scripts.client import M, connect
 
 
+@pytest.mark.realtime
 def test_a_flood_of_mavlink_does_not_disturb_a_real_time_flight_after_a_failure():
     """>= 5,000 datagrams/s, valid and garbage, on the API port while flying on three rotors in real time:
     telemetry flows, commands are still answered, the vehicle holds within 0.5 m, and the control loop keeps
@@ -45,6 +48,8 @@ def test_a_flood_of_mavlink_does_not_disturb_a_real_time_flight_after_a_failure(
         assert result == M.MAV_RESULT_ACCEPTED and delay <= ACK_LIMIT_S
         sitl.stop()
         stats = json.loads(next(line for line in sitl.output().splitlines() if line.startswith("fc stats:"))[9:])
+    if stats["overrun_fraction"] > 0.01:  # overruns come with the hypervisor's steal (docs/environment.md)
+        skip_if_stolen(stats.get("host_steal_s"), stats["ticks"] * 0.002, "during the flight")  # 500 Hz ticks
     assert stats["overrun_fraction"] <= 0.01, stats
     assert stats["host_steal_s"] >= 0, stats  # what a hypervisor took meanwhile (these are virtual machines)
     assert stats["mavlink"]["api_bad"] > 10000 and stats["mavlink"]["api_valid"] > 10000, stats["mavlink"]

@@ -44,7 +44,6 @@ from conftest import (
 
 from fcsim import metrics
 from fcsim.cli import main as fcsim_main
-from fcsim.runner import run_scenario
 from fcsim.sitl.launcher import run_in_processes
 from firmware_py import wire
 from firmware_py.events import Event, EventKind
@@ -53,9 +52,9 @@ from firmware_py.transport import Inbox, key, publisher, zenoh_port
 
 # --- 1, 2: determinism: through the processes = in-process --------------------------------------------------------
 @pytest.mark.parametrize(("scenario", "seed"), [("paper-case1", 0), ("paper-case2", 7)])
-def test_lockstep_processes_match_in_process_runner(instances, scenario, seed):
+def test_lockstep_processes_match_in_process_runner(instances, flights, scenario, seed):
     instance = instances()
-    ref = run_scenario(scenario, seed=seed)
+    ref = flights(scenario, seed=seed)[0]
     started = time.perf_counter()
     run = run_in_processes(scenario, seed=seed, instance=instance, speed="max", stderr=subprocess.DEVNULL)
     wall = time.perf_counter() - started
@@ -75,9 +74,9 @@ def test_lockstep_processes_match_in_process_runner(instances, scenario, seed):
     assert not instance_pids(instance)
 
 
-def test_three_instances_at_once_match_a_solo_run(instances):
+def test_three_instances_at_once_match_a_solo_run(instances, flights):
     numbers = [instances() for _ in range(3)]
-    solo = run_scenario("paper-case1")
+    solo = flights("paper-case1")[0]
     results: dict[int, object] = {}
 
     def fly(n: int) -> None:
