@@ -154,6 +154,27 @@ def start_sitl(*, speed: str = "1", controller: str = "lqi", vehicle: str = "mue
                 _claimed.discard(n)
 
 
+MODULES = {"fcsim.sitl.physics_process": "physics", "firmware_py.process": "fc",
+           "firmware_py.mavlink.server": "endpoint"}  # the module each process of an instance runs
+
+
+def instance_processes(instance: int) -> dict[str, int]:
+    """{"physics" | "fc" | "endpoint": pid} of the running processes of an instance (from /proc)."""
+    found = {}
+    for entry in os.scandir("/proc"):
+        if not entry.name.isdigit():
+            continue
+        try:
+            with open(f"/proc/{entry.name}/cmdline", "rb") as f:
+                argv = [a.decode(errors="replace") for a in f.read().split(b"\0")]
+        except OSError:
+            continue
+        role = next((MODULES[a] for a in argv if a in MODULES), None)
+        if role is not None and "--instance" in argv and argv[argv.index("--instance") + 1:][:1] == [str(instance)]:
+            found[role] = int(entry.name)
+    return found
+
+
 def _wait_ready(sitl: RunningSitl, timeout: float) -> None:
     """Until the flight controller says its MAVLink endpoint is up (its log line)."""
     deadline = time.monotonic() + timeout

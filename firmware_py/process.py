@@ -45,8 +45,10 @@ from firmware_py.mavlink.mission_nav import nav_items
 from firmware_py.mavlink.params import ParamStore
 from firmware_py.mavlink.relay import Channel, ControlBridge, RelayClosed
 from firmware_py.script import CommandScript, ScriptError
+from firmware_py.sequence import LockstepSequence, RealtimeSequence, Verdict
 from firmware_py.service import FrameGate, host_steal_s, serve, settle_memory
 from firmware_py.transport import FrameInbox, Inbox, PortInUse, instance_session, key, publisher
+from firmware_py.zenoh_auth import CredentialError, default_directory
 
 PHYSICS_TIMEOUT_S = 0.1
 ENDPOINT_READY_S = 60.0  # wall s for the endpoint process to start (imports on a loaded machine)
@@ -77,7 +79,8 @@ class FlightControllerProcess:
             if args.mavlink:
                 self._spawn_endpoint(args)  # it starts while the controllers are prepared
             self.fc.prepare()  # before connecting: the physics waits for the first answer
-            self.session = instance_session(args.instance, "fc", lockstep=args.mode == "lockstep")
+            self.session = instance_session(args.instance, "fc", lockstep=args.mode == "lockstep",
+                                            credentials=args.zenoh_credentials)
             self.sensors = FrameInbox(self.session, key(args.instance, "sensors"))
             self.faults = Inbox(self.session, key(args.instance, "faults"))
             self.put_actuators = publisher(self.session, key(args.instance, "actuators"))
@@ -248,31 +251,32 @@ class FlightControllerProcess:
 
     # --- lockstep ----------------------------------------------------------------------------------------
     def run_lockstep(self) -> int:
-        last_seq, answer = -1, b""
+        sequence, answer = LockstepSequence(), b""
         last_wall, last_t = time.monotonic(), 0.0
         while not self.stop:
             payload = self.sensors.get(timeout=PHYSICS_TIMEOUT_S / 4)
             if payload is None:
-                if last_seq >= 0:
+                if sequence.last >= 0:
                     self._check_physics(last_wall, last_t)
                 continue
             frame = self._decode(payload)
             if frame is None:
                 continue
+            verdict = sequence.verdict(frame.seq)
+            if verdict is Verdict.REJECTED:
+                self.gate.reject("sensor", f"sequence {frame.seq} while the lockstep is at {sequence.last}")
+                continue
             last_wall, last_t = time.monotonic(), frame.time_s
             self._found_physics(frame.time_s)
-            if frame.seq == last_seq:
+            if verdict is Verdict.REPEAT:
                 self.duplicates += 1
                 self.put_actuators(answer)  # idempotent: the same answer again
                 continue
-            if frame.seq < last_seq:
-                if frame.seq == 0:  # the physics restarted: start over
-                    last_seq = -1
-                else:
-                    continue
+            if verdict is Verdict.STALE:
+                continue
             began = time.perf_counter()
             answer = self._step(frame)
-            last_seq = frame.seq
+            sequence.stepped(frame.seq)
             self.put_actuators(answer)
             self.work_times.append(time.perf_counter() - began)
             self.fc.after_answer()  # while the physics integrates
@@ -286,7 +290,7 @@ class FlightControllerProcess:
         period = self.fc.dt
         start = time.monotonic()
         next_tick = start
-        last_seq = -1
+        sequence = RealtimeSequence(period)
         last_wall, last_t = start, 0.0
         ticks = overruns = 0
         periods: list[float] = []
@@ -300,11 +304,16 @@ class FlightControllerProcess:
             frame = None
             for payload in self.sensors.drain():
                 decoded = self._decode(payload)
-                if decoded is not None and decoded.seq > last_seq:
+                if decoded is None:
+                    continue
+                verdict = sequence.verdict(decoded.seq, now)
+                if verdict is Verdict.REJECTED:
+                    self.gate.reject("sensor", f"sequence {decoded.seq} is ahead of the physics' clock")
+                elif verdict is Verdict.NEW and (frame is None or decoded.seq > frame.seq):
                     frame = decoded
             if frame is not None:
-                first = last_seq < 0
-                last_seq = frame.seq
+                first = sequence.last < 0
+                sequence.stepped(frame.seq, now)
                 last_wall, last_t = now, frame.time_s
                 self._found_physics(frame.time_s)
                 self.put_actuators(self._step(frame))
@@ -314,7 +323,7 @@ class FlightControllerProcess:
                     periods.clear()
                     next_tick = time.monotonic()
                     steal_at_start = host_steal_s()
-            elif last_seq >= 0:
+            elif sequence.last >= 0:
                 self._check_physics(last_wall, last_t)
             ticks += 1
             next_tick += period
@@ -340,6 +349,7 @@ class FlightControllerProcess:
         return self.exit_code
 
     def finish(self) -> None:
+        self.gate.flush()
         stats = dict(self.stats, rejected_frames=self.gate.rejected, duplicate_frames=self.duplicates)
         if self.endpoint_proc is not None:
             stats["mavlink"] = self._stop_endpoint()
@@ -355,6 +365,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--controller", choices=("lqi", "mpc"), default="lqi", help="reduced-attitude controller")
     p.add_argument("--script", help="timed command script (JSON, firmware_py.script)")
     p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
+    p.add_argument("--zenoh-credentials", type=Path, metavar="DIR",
+                   help="the instance's zenoh credentials (default $FCSIM_ZENOH_CREDENTIALS or the runtime "
+                   "directory's fcsim-UID/instance-N, which fcsim sitl fills)")
     m = p.add_argument_group("MAVLink (PX4 SITL ports: GCS link 18570+N -> 14550, API link 14580+N -> 14540+N)")
     m.add_argument("--mavlink", action=argparse.BooleanOptionalAction, default=True, help="serve MAVLink")
     m.add_argument("--mavlink-bind", default="127.0.0.1", metavar="HOST",
@@ -400,9 +413,11 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.params is None:
         args.params = default_params_path(args.instance)
+    if args.zenoh_credentials is None:
+        args.zenoh_credentials = default_directory(args.instance)
     try:
         proc = FlightControllerProcess(args)
-    except (AirframeError, ScriptError, PortInUse, LinkError, OSError) as exc:
+    except (AirframeError, ScriptError, PortInUse, LinkError, CredentialError, OSError) as exc:
         log(f"error: {exc}")
         return 2
 

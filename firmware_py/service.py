@@ -9,6 +9,8 @@ import gc
 import os
 import resource
 import signal
+import time
+from collections import Counter
 from collections.abc import Callable
 from typing import Protocol, TypeVar
 
@@ -17,20 +19,49 @@ from firmware_py import wire
 T = TypeVar("T")
 
 
+FIRST_REASONS = 5  # rejections logged one by one with their reason; after these, a summary every SUMMARY_EVERY_S
+SUMMARY_EVERY_S = 10.0  # wall s
+
+
 class FrameGate:
-    """Decodes inbound frames: a bad one is counted and logged with its reason, never raised or half-read."""
+    """Decodes inbound frames: a bad one is counted and never raised or half-read. Logging is bounded: the first
+    FIRST_REASONS rejections are logged with their reason, later ones are counted by what was rejected and summed
+    up in one line every SUMMARY_EVERY_S of wall time (and by flush(), at exit), so a flood of garbage costs a few
+    lines, not one per frame."""
 
     def __init__(self, log: Callable[[str], None]) -> None:
         self.log = log
         self.rejected = 0
+        self._unlogged: Counter[str] = Counter()  # rejections since the last line, by what
+        self._summary_due = 0.0
 
     def decode(self, decoder: Callable[[bytes], T], payload: bytes, what: str) -> T | None:
         try:
             return decoder(payload)
         except wire.WireError as exc:
-            self.rejected += 1
-            self.log(f"rejected {what} frame: {exc}")
+            self.reject(what, str(exc))
             return None
+
+    def reject(self, what: str, reason: str) -> None:
+        """Count one rejected frame (`what`: sensor, actuator, fault...) and log it within the bounds above."""
+        self.rejected += 1
+        if self.rejected <= FIRST_REASONS:
+            self.log(f"rejected {what} frame: {reason}")
+            if self.rejected == FIRST_REASONS:
+                self.log(f"(further rejected frames are counted and summed up every {SUMMARY_EVERY_S:g} s)")
+            self._summary_due = time.monotonic() + SUMMARY_EVERY_S
+            return
+        self._unlogged[what] += 1
+        if time.monotonic() >= self._summary_due:
+            self.flush()
+
+    def flush(self) -> None:
+        """Log the rejections not logged yet, as one line."""
+        if self._unlogged:
+            counts = ", ".join(f"{what} {n}" for what, n in self._unlogged.most_common())
+            self.log(f"rejected {sum(self._unlogged.values())} more frames ({counts}); {self.rejected} in all")
+            self._unlogged.clear()
+        self._summary_due = time.monotonic() + SUMMARY_EVERY_S
 
 
 class ServiceProcess(Protocol):

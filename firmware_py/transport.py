@@ -7,7 +7,9 @@ lockstep one worker for everything (LOCKSTEP_RUNTIME, unless ZENOH_RUNTIME says 
 otherwise. Instance N listens on BASE_PORT + 10 N (physics) and BASE_PORT + 10 N + 1 (flight controller), and
 on a Unix socket named after the port, through which the two processes of the instance connect
 (unix_endpoint). Another host joins by passing its own endpoints (`connect`) or a zenohd router, e.g.
-FCSIM_ZENOH_CONNECT=tcp/10.0.0.5:7447.
+FCSIM_ZENOH_CONNECT=tcp/10.0.0.5:7447 (and FCSIM_ZENOH_LISTEN for the other side's extra listening endpoints).
+Every session of an instance is authenticated (firmware_py.zenoh_auth): the flight controller connects to the
+physics, never the other way round, so the physics knows the user of every link it has.
 """
 
 from __future__ import annotations
@@ -16,12 +18,14 @@ import json
 import os
 import queue
 import socket
-import tempfile
 import threading
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 import zenoh
+
+from firmware_py.zenoh_auth import MAX_MESSAGE_BYTES, Credentials, Role, load, runtime_dir, session_config
 
 BASE_PORT = 7447
 PORTS_PER_INSTANCE = 10
@@ -69,32 +73,66 @@ def use_lockstep_runtime() -> None:
         os.environ["ZENOH_RUNTIME"] = LOCKSTEP_RUNTIME
 
 
-def open_session(listen: list[str], connect: list[str]) -> zenoh.Session:
-    """A zenoh peer session. Extra connect endpoints come from FCSIM_ZENOH_CONNECT (comma-separated)."""
-    extra = [e for e in os.environ.get("FCSIM_ZENOH_CONNECT", "").split(",") if e]
+def _merge(into: dict, extra: dict) -> dict:
+    """`into` with `extra` merged in, nested dictionaries key by key."""
+    for k, v in extra.items():
+        into[k] = _merge(dict(into.get(k, {})), v) if isinstance(v, dict) and isinstance(into.get(k), dict) else v
+    return into
+
+
+def _env_endpoints(name: str) -> list[str]:
+    return [e for e in os.environ.get(name, "").split(",") if e]
+
+
+def open_session(listen: list[str], connect: list[str], security: dict | None = None) -> zenoh.Session:
+    """A zenoh peer session. Extra endpoints come from FCSIM_ZENOH_CONNECT and FCSIM_ZENOH_LISTEN (comma-separated);
+    `security`: the authentication and access-control sections (zenoh_auth.session_config) merged in."""
     config = {
         "mode": "peer",
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
-        "listen": {"endpoints": listen},
-        "connect": {"endpoints": connect + extra},
-        # Lockstep exchanges one small frame each way per tick: no batching (every peer must agree).
-        "transport": {"unicast": {"lowlatency": True, "qos": {"enabled": False}}},
+        "listen": {"endpoints": listen + _env_endpoints("FCSIM_ZENOH_LISTEN")},
+        # The flight controller usually starts before the physics listens: retry its connection often.
+        "connect": {"endpoints": connect + _env_endpoints("FCSIM_ZENOH_CONNECT"),
+                    "retry": {"period_init_ms": 50, "period_max_ms": 500, "period_increase_factor": 1.5}},
+        # Lockstep exchanges one small frame each way per tick: no batching (every peer must agree). No shared
+        # memory: zenoh would put payloads from 3 kB up into a 16 MiB pool mapped into the receiver (measured:
+        # +22 MB per process under large payloads); without it the low-latency transport, which has no
+        # fragmentation, carries no message above 64 kB at all, and fcsim's frames are below 1.2 kB.
+        "transport": {"unicast": {"lowlatency": True, "qos": {"enabled": False}},
+                      "shared_memory": {"enabled": False}},
     }
-    return zenoh.open(zenoh.Config.from_json5(json.dumps(config)))
+    return zenoh.open(zenoh.Config.from_json5(json.dumps(_merge(config, security or {}))))
 
 
-def instance_session(instance: int, role: str, lockstep: bool) -> zenoh.Session:
-    """The session of one process of an instance: listens on its own loopback port, connects to its peer; in
-    lockstep on zenoh's one-worker runtime (the process's first session must be this one)."""
+def instance_session(instance: int, role: str, lockstep: bool, credentials: Credentials | Path) -> zenoh.Session:
+    """The session of one process of an instance, authenticated with the instance's credentials (or those in that
+    directory, read once the port is known to be free): listens on its own loopback port (and Unix socket); the
+    flight controller connects to the physics. In lockstep on zenoh's one-worker runtime (the process's first
+    session must be this one)."""
     if lockstep:
         use_lockstep_runtime()
     own = zenoh_port(instance, role)
-    peer = zenoh_port(instance, "fc" if role == "physics" else "physics")
     check_port_free(own)
-    own_socket, peer_socket = unix_endpoint(own), unix_endpoint(peer)
-    if own_socket is None or peer_socket is None:  # no directory for sockets here: loopback TCP alone
-        return open_session([f"tcp/127.0.0.1:{own}"], [f"tcp/127.0.0.1:{peer}"])
-    return open_session([f"tcp/127.0.0.1:{own}", own_socket], [peer_socket])
+    if isinstance(credentials, Path):
+        credentials = load(credentials)
+    own_socket = unix_endpoint(own)
+    listen = [f"tcp/127.0.0.1:{own}"] + ([own_socket] if own_socket else [])
+    connect: list[str] = []
+    if role == "fc":
+        peer = zenoh_port(instance, "physics")
+        peer_socket = unix_endpoint(peer)
+        # over the peer's socket where both have one (a cheaper hop), else loopback TCP
+        connect = [peer_socket] if own_socket and peer_socket else [f"tcp/127.0.0.1:{peer}"]
+    security = session_config(credentials, Role.PHYSICS if role == "physics" else Role.FC, instance)
+    return open_session(listen, connect, security)
+
+
+def observer_session(instance: int, credentials: Credentials, role: Role = Role.OBSERVER,
+                     peers: tuple[str, ...] = ("physics", "fc")) -> zenoh.Session:
+    """A third peer's session, connected over loopback TCP to the instance's processes (`peers`), authenticated
+    as `role`: an observer only reads (the health check, tests, tools); a test may stand in for one process."""
+    connect = [f"tcp/127.0.0.1:{zenoh_port(instance, p)}" for p in peers]
+    return open_session([], connect, session_config(credentials, role, instance, listening=False))
 
 
 UNIX_PATH_MAX = 100  # bytes a socket path may have (the kernel's limit is 107), with room to spare
@@ -106,8 +144,7 @@ def unix_endpoint(port: int) -> str | None:
     2-core virtual machine of 2026-12-18). In a directory of this user's own ($XDG_RUNTIME_DIR or the temporary
     directory); zenoh takes over a socket file that a killed process left behind. None where that directory
     cannot be made or written (a read-only file system) or the path would be too long."""
-    base = os.environ.get("XDG_RUNTIME_DIR") or tempfile.gettempdir()
-    directory = os.path.join(base, f"fcsim-{os.getuid()}")
+    directory = str(runtime_dir())
     path = os.path.join(directory, f"zenoh-{port}.sock")
     if len(os.fsencode(path)) > UNIX_PATH_MAX:
         return None
@@ -118,15 +155,25 @@ def unix_endpoint(port: int) -> str | None:
     return f"unixsock-stream/{path}" if os.access(directory, os.W_OK | os.X_OK) else None
 
 
+INBOX_LIMIT = 4096  # payloads an Inbox holds unread; more are dropped (counted with the oversize ones)
+
+
 class Inbox:
     """Payloads of one key expression, queued by zenoh's callback thread; `get(timeout)` waits for one. For keys
     read now and then (faults, events, truth); a lockstep loop takes its peer's frames from a FrameInbox."""
 
     def __init__(self, session: zenoh.Session, key_expr: str) -> None:
         self._queue: queue.SimpleQueue[bytes] = queue.SimpleQueue()
+        self.oversize = 0  # payloads larger than any frame, dropped unread
         self._sub = session.declare_subscriber(key_expr, self._on_sample)
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
+        if len(sample.payload) > MAX_MESSAGE_BYTES:
+            self.oversize += 1
+            return
+        if self._queue.qsize() >= INBOX_LIMIT:  # nobody drains it: keep memory bounded
+            self.oversize += 1
+            return
         self._queue.put(sample.payload.to_bytes())
 
     def get(self, timeout: float | None) -> bytes | None:
@@ -154,7 +201,8 @@ class Inbox:
 SPIN_S = 0.0005
 # A get() asleep in zenoh's channel is woken this often (s) to look at its timeout and let signal handlers run.
 WAKE_S = 0.005
-FRAME_RING = 64  # frames a FrameInbox keeps unread; a newer one pushes the oldest out
+FRAME_RING = 16  # frames a FrameInbox keeps unread (32 ms of real-time frames); a newer one pushes the oldest out,
+# and a flood holds at most this many (each at most 64 kB: open_session)
 _DELETE = zenoh.SampleKind.DELETE
 
 
@@ -175,6 +223,7 @@ class FrameInbox:
         self._asleep_since: float | None = None  # time.monotonic() when get() went to sleep in the channel
         self._waker: threading.Thread | None = None
         self._spin = True  # the last frame came within SPIN_S: spin for the next one (else sleep at once)
+        self.oversize = 0  # payloads larger than any frame, dropped unread
 
     def get(self, timeout: float | None) -> bytes | None:
         """The next frame's payload, or None after timeout seconds (to within 2 WAKE_S)."""
@@ -192,7 +241,7 @@ class FrameInbox:
                     sample = self._sub.recv()
                 finally:
                     self._asleep_since = None
-            if sample.kind != _DELETE:
+            if sample.kind != _DELETE and self._fits(sample):
                 self._spin = time.monotonic() - start < SPIN_S
                 return sample.payload.to_bytes()
             if timeout is not None and time.monotonic() - start >= timeout:
@@ -203,9 +252,16 @@ class FrameInbox:
         """The payloads that arrived since the last call, oldest first."""
         out = []
         while (sample := self._sub.try_recv()) is not None:
-            if sample.kind != _DELETE:
+            if sample.kind != _DELETE and self._fits(sample):
                 out.append(sample.payload.to_bytes())
         return out
+
+    def _fits(self, sample: zenoh.Sample) -> bool:
+        """False (and counted) for a payload larger than any frame: it is dropped without being copied."""
+        if len(sample.payload) <= MAX_MESSAGE_BYTES:
+            return True
+        self.oversize += 1
+        return False
 
     def _start_waker(self) -> None:
         """Start the waking thread, the first time get() sleeps (a FrameInbox only drained never needs it)."""

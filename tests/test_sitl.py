@@ -36,7 +36,9 @@ from fcsim.runner import run_scenario  # noqa: E402
 from fcsim.sitl.launcher import Instance, InstanceConfig, run_in_processes  # noqa: E402
 from firmware_py import wire  # noqa: E402
 from firmware_py.frames import ActuatorFrame, SensorFrame  # noqa: E402
-from firmware_py.transport import Inbox, key, open_session, publisher, zenoh_port  # noqa: E402
+from firmware_py.service import FIRST_REASONS  # noqa: E402
+from firmware_py.transport import Inbox, key, observer_session, publisher, zenoh_port  # noqa: E402
+from firmware_py.zenoh_auth import Role, default_directory, load  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 CHILD_MODULES = ("firmware_py.process", "fcsim.sitl.physics_process", "firmware_py.mavlink.server")
@@ -130,9 +132,10 @@ def children_up(errlog: Path) -> bool:
 
 
 @contextmanager
-def probe(instance: int):
-    """Our own zenoh session, connected to both processes of the instance (as a third peer would)."""
-    session = open_session([], [f"tcp/127.0.0.1:{zenoh_port(instance, role)}" for role in ("physics", "fc")])
+def probe(instance: int, role: Role = Role.OBSERVER, peers: tuple[str, ...] = ("physics", "fc")):
+    """Our own zenoh session, connected to the processes of the instance (as a third peer would), with the
+    instance's credentials: an observer, or standing in for one process (`role`) towards the other."""
+    session = observer_session(instance, load(default_directory(instance)), role, peers)
     try:
         yield session
     finally:
@@ -292,6 +295,20 @@ def test_mavlink_endpoint_killed_stops_the_instance_and_is_named(instances, tmp_
     assert "flight controller" in message and "status 4" in message  # process.EXIT_ENDPOINT_LOST
     assert "the MAVLink endpoint process ended (killed by signal 9)" in text(errlog)
     assert not instance_pids(n)
+
+
+def test_a_killed_process_leaves_no_socket_file_behind(instances, tmp_path):
+    """Issue 18: a SIGKILLed process cannot remove its Unix socket; the launcher does, once both are down."""
+    from firmware_py.transport import unix_endpoint
+
+    n = instances(33)
+    sockets = [unix_endpoint(zenoh_port(n, role)).removeprefix("unixsock-stream/") for role in ("physics", "fc")]
+    with service(n, tmp_path / "stderr.log", tmp_path) as inst:
+        wait_for(lambda: all(os.path.exists(s) for s in sockets), STARTUP_S, what="both socket files")
+        os.kill(inst.procs["physics"].pid, signal.SIGKILL)
+        code, message = inst.wait()
+    assert code == 1 and "physics" in message
+    assert not any(os.path.exists(s) or os.path.exists(s + ".lock") for s in sockets)
 
 
 def test_launcher_names_a_killed_flight_controller_at_once(instances, tmp_path):
@@ -504,27 +521,34 @@ def test_bad_frames_are_rejected_with_a_reason_and_the_processes_keep_running(in
         (wire.encode_fault(wire.FaultCommand(2, math.nan)), "FAULT: effectiveness nan"),
     ]
     bad_events = [(wire.encode_event(1.0, "hello") + b"!", "EVENT: text length 5 does not match the 6 bytes")]
-    with service(n, errlog, tmp_path) as inst, probe(n) as session:
+    with (service(n, errlog, tmp_path) as inst, probe(n) as session,
+          probe(n, Role.PHYSICS, ("fc",)) as as_physics, probe(n, Role.FC, ("physics",)) as as_fc):
         sensors = Inbox(session, key(n, "sensors"))
         assert sensors.get(5.0) is not None
-        put = {topic: publisher(session, key(n, topic)) for topic in ("sensors", "actuators", "faults", "events")}
+        # each frame goes where its key's publisher is allowed to send it (firmware_py.zenoh_auth)
+        put = {topic: publisher(as_physics, key(n, topic)) for topic in ("sensors", "faults")}
+        put |= {f"{topic} to physics": publisher(as_fc, key(n, topic)) for topic in ("actuators", "faults", "events")}
         time.sleep(1.0)  # our publishers' declarations reach both peers (slow under load)
-        for topic, cases in (("sensors", bad_sensors), ("actuators", bad_actuators), ("faults", bad_faults),
-                             ("events", bad_events)):
+        for topics, cases in ((("sensors",), bad_sensors), (("actuators to physics",), bad_actuators),
+                              (("faults", "faults to physics"), bad_faults), (("events to physics",), bad_events)):
             for payload, _ in cases:
-                put[topic](payload)
-        # (who logs it, the reason in the line)
-        expected = [("[fc] rejected sensor frame: ", why) for _, why in bad_sensors]
-        expected += [("[physics] rejected actuator frame: ", why) for _, why in bad_actuators]
-        expected += [(f"[{who}] rejected fault frame: ", why) for _, why in bad_faults for who in ("fc", "physics")]
-        expected += [("[physics] rejected event frame: ", why) for _, why in bad_events]
+                for topic in topics:
+                    put[topic](payload)
+        # Each process logs its first FIRST_REASONS rejections with their reason (in arrival order, which the two
+        # keys do not fix), then only counts them (FrameGate: bounded logs).
+        expected = {"fc": [("sensor", why) for _, why in bad_sensors] + [("fault", why) for _, why in bad_faults],
+                    "physics": [("actuator", why) for _, why in bad_actuators]
+                    + [("fault", why) for _, why in bad_faults] + [("event", why) for _, why in bad_events]}
 
-        def missing() -> list[tuple[str, str]]:
-            lines = text(errlog).splitlines()
-            return [(who, why) for who, why in expected
-                    if not any(line.startswith(who) and why in line for line in lines)]
+        def reasons(who: str) -> list[str]:
+            return [line for line in text(errlog).splitlines() if line.startswith(f"[{who}] rejected ")
+                    and " frame: " in line]
 
-        wait_for(lambda: not missing(), 10.0, what=lambda: f"rejections {missing()} in\n{text(errlog)}")
+        wait_for(lambda: all(len(reasons(who)) >= FIRST_REASONS for who in expected), 10.0,
+                 what=lambda: f"{FIRST_REASONS} rejections with reasons from each process in\n{text(errlog)}")
+        for who, cases in expected.items():
+            for line in reasons(who):
+                assert any(f"rejected {what} frame: " in line and why in line for what, why in cases), line
         # Both still run, still in lockstep: new sensor frames keep coming, in sequence.
         sensors.drain()
         seqs = []
@@ -540,6 +564,8 @@ def test_bad_frames_are_rejected_with_a_reason_and_the_processes_keep_running(in
     assert fc_stats["rejected_frames"] == len(bad_sensors) + len(bad_faults)
     physics_rejected = int(re.search(r"(\d+) rejected frames", log).group(1))
     assert physics_rejected == len(bad_actuators) + len(bad_faults) + len(bad_events)
+    for who, total in (("fc", fc_stats["rejected_frames"]), ("physics", physics_rejected)):  # the summary at exit
+        assert f"[{who}] rejected {total - FIRST_REASONS} more frames" in log and f"{total} in all" in log
     assert "Traceback" not in log
     assert not instance_pids(n)
 

@@ -29,8 +29,17 @@ from firmware_py.transport import (
     unix_endpoint,
     zenoh_port,
 )
+from firmware_py.zenoh_auth import Role, session_config  # noqa: E402
 
 INSTANCE = 45
+
+
+@pytest.fixture
+def creds(tmp_path):
+    from fcsim.sitl import credentials
+    from firmware_py.zenoh_auth import load
+
+    return load(credentials.create(tmp_path / "credentials"))
 
 
 @pytest.fixture
@@ -106,7 +115,7 @@ def test_drain_keeps_the_newest_frames_when_the_ring_is_full(linked):
     assert [int.from_bytes(p, "little") for p in got] == list(range(count - transport.FRAME_RING, count))
 
 
-def test_an_instance_connects_over_its_unix_socket_even_one_a_killed_process_left_behind(instances):  # noqa: F811
+def test_an_instance_connects_over_its_unix_socket_even_one_a_killed_process_left_behind(instances, creds):  # noqa: F811
     n = instances(INSTANCE)
     endpoint = unix_endpoint(zenoh_port(n, "physics"))
     killed = subprocess.run([sys.executable, "-c", "import os, signal\n"
@@ -115,18 +124,19 @@ def test_an_instance_connects_over_its_unix_socket_even_one_a_killed_process_lef
                              "os.kill(os.getpid(), signal.SIGKILL)"], timeout=60)
     assert killed.returncode == -signal.SIGKILL
     assert os.path.exists(endpoint.removeprefix("unixsock-stream/")), "the killed session left no socket file"
-    physics = open_session([endpoint], [])  # no TCP listener: the flight controller can only come over the socket
-    _assert_linked(instance_session(n, "fc", lockstep=False), physics, key(n, "actuators"))
+    # no TCP listener: the flight controller can only come over the socket
+    physics = open_session([endpoint], [], session_config(creds, Role.PHYSICS, n))
+    _assert_linked(instance_session(n, "fc", lockstep=False, credentials=creds), physics, key(n, "actuators"))
 
 
-def test_without_a_socket_directory_an_instance_connects_over_tcp(instances, tmp_path, monkeypatch):  # noqa: F811
+def test_without_a_socket_directory_an_instance_connects_over_tcp(instances, tmp_path, monkeypatch, creds):  # noqa: F811
     n = instances(INSTANCE)
     not_a_directory = tmp_path / "file"
     not_a_directory.write_text("")
     monkeypatch.setenv("XDG_RUNTIME_DIR", str(not_a_directory))
     assert unix_endpoint(zenoh_port(n, "physics")) is None
-    physics = instance_session(n, "physics", lockstep=False)
-    _assert_linked(physics, instance_session(n, "fc", lockstep=False), key(n, "sensors"))
+    physics = instance_session(n, "physics", lockstep=False, credentials=creds)
+    _assert_linked(physics, instance_session(n, "fc", lockstep=False, credentials=creds), key(n, "sensors"))
 
 
 def _assert_linked(sender, receiver, topic: str) -> None:

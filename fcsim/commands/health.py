@@ -23,17 +23,23 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="instance N (default 0) [env FCSIM_INSTANCE]")
     p.add_argument("--timeout", type=float, default=2.0, help="seconds to wait for both frames (default 2)")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    p.add_argument("--zenoh-credentials", metavar="DIR", help="the instance's zenoh credentials (default "
+                   "$FCSIM_ZENOH_CREDENTIALS or the runtime directory's fcsim-UID/instance-N)")
     p.set_defaults(run=run)
 
 
-def probe(instance: int, timeout_s: float) -> dict[str, float | None]:
+def probe(instance: int, timeout_s: float, credentials: str | None = None) -> dict[str, float | None]:
     """Seconds (wall) until the first sensor and the first actuator frame arrived, None for one that did not
-    arrive within timeout_s (s). The probe's zenoh session connects to 127.0.0.1 at the instance's two ports."""
-    from firmware_py.transport import Inbox, key, open_session, zenoh_port
+    arrive within timeout_s (s). The probe's zenoh session connects to 127.0.0.1 at the instance's two ports, as
+    an observer (zenoh_auth: it reads, never writes) with the instance's credentials."""
+    from pathlib import Path
+
+    from firmware_py.transport import Inbox, key, observer_session
+    from firmware_py.zenoh_auth import default_directory, load
 
     started = time.monotonic()
     arrived: dict[str, float | None] = {"sensors": None, "actuators": None}
-    session = open_session([], [f"tcp/127.0.0.1:{zenoh_port(instance, role)}" for role in ("physics", "fc")])
+    session = observer_session(instance, load(Path(credentials) if credentials else default_directory(instance)))
     try:
         inboxes = {topic: Inbox(session, key(instance, topic)) for topic in arrived}
         deadline = started + timeout_s
@@ -54,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
     if not 0 < args.timeout <= 600:
         raise CommandError("--timeout must be within (0, 600] s")
     try:
-        arrived = probe(args.instance, args.timeout)
+        arrived = probe(args.instance, args.timeout, args.zenoh_credentials)
     except Exception as exc:  # zenoh could not even open a session: unhealthy, with the reason
         arrived, error = {"sensors": None, "actuators": None}, f"{type(exc).__name__}: {exc}"
     else:

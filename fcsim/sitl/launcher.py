@@ -18,10 +18,12 @@ from pathlib import Path
 
 from fcsim.flightlog import FlightLog
 from fcsim.physics.simulator import Touchdown
+from fcsim.sitl import credentials
 from fcsim.sitl.signals import stops_held
 from firmware_py.script import CommandScript
 from firmware_py.service import die_with_parent
-from firmware_py.transport import PortInUse, check_port_free, key, zenoh_port
+from firmware_py.transport import PortInUse, check_port_free, key, unix_endpoint, zenoh_port
+from firmware_py.zenoh_auth import runtime_dir
 
 STOP_GRACE_S = 3.0
 STACK_DUMP_S = 0.3  # time given to a process that would not stop to print its stacks before SIGKILL
@@ -88,6 +90,21 @@ class Instance:
         self.log_out = log_out
         self.stderr = stderr
         self.procs: dict[str, subprocess.Popen] = {}
+        self.credentials: Path | None = None  # the instance's zenoh credentials
+        self._made_credentials = False
+
+    def _make_credentials(self) -> Path:
+        """The zenoh credentials both processes use: $FCSIM_ZENOH_CREDENTIALS as given (two hosts), else fresh ones
+        in the user's runtime directory (where `fcsim health` finds them), or in the work directory where that
+        cannot be written; removed at stop."""
+        given = os.environ.get("FCSIM_ZENOH_CREDENTIALS")
+        if given:
+            return Path(given)
+        self._made_credentials = True
+        try:
+            return credentials.create(runtime_dir() / f"instance-{self.config.instance}")
+        except OSError:
+            return credentials.create(self.workdir / "zenoh-credentials")
 
     def start(self) -> None:
         c = self.config
@@ -96,8 +113,9 @@ class Instance:
                 check_port_free(zenoh_port(c.instance, role))
             except PortInUse as exc:
                 raise LaunchError(f"instance {c.instance}: {exc}") from exc
+        self.credentials = self._make_credentials()
         common = ["--instance", str(c.instance), "--vehicle", c.vehicle, "--controller", c.controller,
-                  "--mode", c.mode]
+                  "--mode", c.mode, "--zenoh-credentials", str(self.credentials)]
         fc_cmd = [sys.executable, "-m", "firmware_py.process", *common, *c.fc_args]
         phys_cmd = [sys.executable, "-m", "fcsim.sitl.physics_process", *common, "--seed", str(c.seed),
                     "--speed", c.speed]
@@ -178,6 +196,21 @@ class Instance:
                 if proc.poll() is None:
                     proc.kill()
                     proc.wait()
+        if self._made_credentials and self.credentials is not None:
+            credentials.remove(self.credentials)
+            self._made_credentials = False
+        self._remove_sockets()
+
+    def _remove_sockets(self) -> None:
+        """The Unix socket files (and zenoh's lock files) a killed process left: both processes are down, and no
+        other instance can have this number (its ports would be in use)."""
+        for role in ("physics", "fc"):
+            endpoint = unix_endpoint(zenoh_port(self.config.instance, role))
+            if endpoint is not None:
+                path = endpoint.removeprefix("unixsock-stream/")
+                for leftover in (path, path + ".lock"):
+                    with contextlib.suppress(FileNotFoundError):
+                        os.unlink(leftover)
 
     @property
     def pids(self) -> dict[str, int]:

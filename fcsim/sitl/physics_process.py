@@ -31,6 +31,7 @@ from firmware_py.airframe import AirframeError, load_airframe
 from firmware_py.frames import ActuatorFrame
 from firmware_py.service import FrameGate, serve, settle_memory
 from firmware_py.transport import FrameInbox, Inbox, LatestPublisher, PortInUse, instance_session, key, publisher
+from firmware_py.zenoh_auth import CredentialError, default_directory
 
 RESEND_S = 0.02
 PEER_TIMEOUT_S = 1.0
@@ -72,7 +73,8 @@ class PhysicsProcess:
         settle_memory()
         # The service runs until stopped: keep no flight log unless one was asked for.
         self.world.record = bool(args.scenario or args.log_out)
-        self.session = instance_session(args.instance, "physics", lockstep=args.mode == "lockstep")
+        self.session = instance_session(args.instance, "physics", lockstep=args.mode == "lockstep",
+                                        credentials=args.zenoh_credentials or default_directory(args.instance))
         self.put_sensors = publisher(self.session, key(args.instance, "sensors"))
         self.actuators = FrameInbox(self.session, key(args.instance, "actuators"))
         self.faults = Inbox(self.session, key(args.instance, "faults"))
@@ -127,8 +129,12 @@ class PhysicsProcess:
                 self.put_sensors(sensors)  # re-request: the same frame again
                 continue
             decoded = self.gate.decode(wire.decode_actuators, payload, "actuator")
-            if decoded is not None and decoded[0].seq == k:
+            if decoded is None:
+                continue
+            if decoded[0].seq == k:
                 return decoded[0]
+            if decoded[0].seq > k:  # an answer to a frame not sent yet: never adopted
+                self.gate.reject("actuator", f"answer to sequence {decoded[0].seq} while waiting for {k}")
             # an older (duplicate) answer: ignore it
         return None
 
@@ -201,8 +207,12 @@ class PhysicsProcess:
                 time.sleep(delay)
             for payload in self.actuators.drain():
                 decoded = self.gate.decode(wire.decode_actuators, payload, "actuator")
-                if decoded is not None:
-                    latest, last_heard = decoded[0], time.monotonic()
+                if decoded is None or decoded[0].seq <= latest.seq:
+                    continue
+                if decoded[0].seq > k:  # answers a sensor frame not published yet
+                    self.gate.reject("actuator", f"answer to sequence {decoded[0].seq} at tick {k}")
+                    continue
+                latest, last_heard = decoded[0], time.monotonic()
             if time.monotonic() - last_heard > PEER_TIMEOUT_S:
                 log(f"flight controller lost: no actuator frame for {PEER_TIMEOUT_S:g} s at t = {t:.3f} s")
                 return EXIT_PEER_LOST
@@ -214,6 +224,7 @@ class PhysicsProcess:
         return 0
 
     def finish(self) -> None:
+        self.gate.flush()
         self.put_sensors(wire.encode_end(self.world.sim.steps))
         self.truth.close()
         w = self.world
@@ -262,6 +273,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
     p.add_argument("--speed", type=parse_speed, default=math.inf, help="lockstep pacing: 1, N or max")
     p.add_argument("--log-out", help="write the flight log (.npz, exact) here at the end")
+    p.add_argument("--zenoh-credentials", type=Path, metavar="DIR",
+                   help="the instance's zenoh credentials (default $FCSIM_ZENOH_CREDENTIALS or the runtime "
+                   "directory's fcsim-UID/instance-N, which fcsim sitl fills)")
     return p
 
 
@@ -272,7 +286,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         proc = PhysicsProcess(args)
-    except (AirframeError, KeyError, PortInUse) as exc:
+    except (AirframeError, KeyError, PortInUse, CredentialError) as exc:
         log(f"error: {exc}")
         return 2
 
