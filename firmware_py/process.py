@@ -372,18 +372,18 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--mavlink", action=argparse.BooleanOptionalAction, default=True, help="serve MAVLink")
     m.add_argument("--mavlink-bind", default="127.0.0.1", metavar="HOST",
                    help="address the MAVLink sockets bind to (0.0.0.0 in a container; default 127.0.0.1)")
-    m.add_argument("--gcs-target", type=_host_port, default=("127.0.0.1", None), metavar="HOST[:PORT]",
+    m.add_argument("--gcs-target", type=parse_host_port, default=("127.0.0.1", None), metavar="HOST[:PORT]",
                    help="where the GCS link sends (default 127.0.0.1:14550)")
-    m.add_argument("--api-target", type=_host_port, default=("127.0.0.1", None), metavar="HOST[:PORT]",
+    m.add_argument("--api-target", type=parse_host_port, default=("127.0.0.1", None), metavar="HOST[:PORT]",
                    help="where the API link sends (default 127.0.0.1:14540+N)")
     m.add_argument("--params", type=Path, default=None, metavar="FILE",
                    help="parameter file, kept across restarts (default: the instance's file in the state directory)")
-    m.add_argument("--home", type=_home, default=DEFAULT_HOME, metavar="LAT,LON,ALT",
+    m.add_argument("--home", type=parse_home, default=DEFAULT_HOME, metavar="LAT,LON,ALT",
                    help="home latitude, longitude (deg) and altitude (m AMSL) (default PX4's 47.397742,8.545594,488)")
     return p
 
 
-def _host_port(text: str) -> tuple[str, int | None]:
+def parse_host_port(text: str) -> tuple[str, int | None]:
     host, _, port = text.rpartition(":") if ":" in text else (text, "", "")
     try:
         number = int(port) if port else None
@@ -394,9 +394,11 @@ def _host_port(text: str) -> tuple[str, int | None]:
     return host or "127.0.0.1", number
 
 
-def _home(text: str) -> Home:
+def parse_home(text: str) -> Home:
     try:
         lat, lon, alt = (float(v) for v in text.split(","))
+        if not (-90 <= lat <= 90 and -180 <= lon <= 180 and -1000 <= alt <= 10000):
+            raise ValueError("latitude within -90..90, longitude within -180..180 deg, altitude -1000..10000 m")
         return Home(lat, lon, alt)
     except ValueError as exc:
         raise argparse.ArgumentTypeError(f"{text!r}: expected LAT,LON,ALT ({exc})") from None

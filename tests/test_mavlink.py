@@ -21,19 +21,6 @@ from gcs_scripts.client import M, VehicleError, connect
 M.mavlink_map.setdefault(EscStatus.id, EscStatus)  # pymavlink 2.4.50 predates ESC_STATUS
 
 
-@pytest.fixture(scope="module")
-def ground_sitl():
-    """One instance on the ground for the tests that do not fly (module scope: started once)."""
-    with start_sitl() as sitl:
-        yield sitl
-
-
-@pytest.fixture
-def vehicle(ground_sitl):
-    with connect(ground_sitl.pymavlink_url, sysid=ground_sitl.sysid) as v:
-        yield v
-
-
 def test_identity_and_heartbeat(vehicle, ground_sitl):
     hb = vehicle.latest["HEARTBEAT"]
     assert vehicle.sysid == ground_sitl.sysid

@@ -92,6 +92,22 @@ def fc_options(args: argparse.Namespace) -> tuple[str, ...]:
     return tuple(out)
 
 
+def _check_mavlink_options(args: argparse.Namespace) -> None:
+    """The flight controller's own checks of the MAVLink values, now (not after both processes started), as one
+    line each."""
+    from fcsim.cli import CommandError
+    from firmware_py.process import parse_home, parse_host_port
+
+    checks = (("--home", args.home, parse_home), ("--gcs-target", args.gcs_target, parse_host_port),
+              ("--api-target", args.api_target, parse_host_port))
+    for option, value, parse in checks:
+        if value is not None:
+            try:
+                parse(value)
+            except argparse.ArgumentTypeError as exc:
+                raise CommandError(f"{option} {exc}") from None
+
+
 def _interrupt(signum: int, _frame) -> None:
     raise KeyboardInterrupt
 
@@ -144,13 +160,10 @@ def _serve(args: argparse.Namespace) -> int:
     check_vehicle(args.vehicle)
     if args.scenario and args.scenario not in SCENARIOS:
         raise CommandError(f"unknown scenario {args.scenario!r}; available: {', '.join(SCENARIOS)}")
+    if not 0 <= args.seed < 2**32:
+        raise CommandError(f"--seed {args.seed}: expected a whole number within 0..{2**32 - 1}")
+    _check_mavlink_options(args)
     options = fc_options(args)
-    from firmware_py.process import build_parser
-
-    try:  # the flight controller's own parser checks the values now, not after both processes started
-        build_parser().parse_args(["--instance", str(args.instance), *options])
-    except SystemExit:
-        raise CommandError("bad MAVLink option (see above)") from None
     config = InstanceConfig(args.instance, args.vehicle, args.controller, args.seed,
                             "realtime" if args.realtime else "lockstep", args.speed, args.scenario, fc_args=options)
     with tempfile.TemporaryDirectory(prefix="fcsim-sitl-") as tmp:

@@ -13,6 +13,7 @@ bad_setpoint, and per link sent / send_errors.
 
 from __future__ import annotations
 
+import math
 import select
 import struct
 import sys
@@ -32,7 +33,7 @@ from firmware_py.mavlink.link import Address, Link, LinkConfig, mavlink
 from firmware_py.mavlink.mission import MissionProtocol
 from firmware_py.mavlink.mission_items import MissionItem
 from firmware_py.mavlink.offboard import SetpointError, SetpointRate, decode_attitude_target, decode_setpoint
-from firmware_py.mavlink.param_protocol import handle_param_message
+from firmware_py.mavlink.param_protocol import DurableEchoes, ParamLists, handle_param_message
 from firmware_py.mavlink.params import ParamStore
 from firmware_py.mavlink.relay import EndpointBridge
 
@@ -52,6 +53,16 @@ CAPABILITIES = (S.MAV_PROTOCOL_CAPABILITY_MISSION_INT | S.MAV_PROTOCOL_CAPABILIT
                 | S.MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION)
 FLIGHT_SW_VERSION = (0 << 24) | (1 << 16) | (0 << 8) | 255  # 0.1.0, release
 ON_REQUEST = ("ACTUATOR_OUTPUT_STATUS", "HIGHRES_IMU", "HIL_STATE_QUATERNION")
+MESSAGE_ID_MAX = 65535  # a message id fcsim can name in MESSAGE_INTERVAL (uint16)
+INTERVAL_US_MAX = 2**31 - 1  # MESSAGE_INTERVAL.interval_us is an int32
+
+
+def whole_number(value: float, low: int, high: int) -> int | None:
+    """A command parameter as an integer within low..high, or None (NaN, infinite, fractional or outside): every
+    number is checked before it is packed into a reply."""
+    if not math.isfinite(value) or value != int(value) or not low <= value <= high:
+        return None
+    return int(value)
 
 
 @dataclass(frozen=True)
@@ -70,15 +81,17 @@ class MavlinkEndpoint:
         self.params = params
         self.watch = bridge.watch
         self.log = log
+        self._warned: set[str] = set()
         self.links = [Link(c, config.sysid) for c in config.links]
         self.counts: Counter[str] = Counter()
         self.rates = SetpointRate()
+        self.param_lists = ParamLists(params)
+        self.param_echoes = DurableEchoes(params)
         self.intervals = {link.config.name: {n: 1.0 / hz for n, hz in telemetry.DEFAULT_RATES_HZ.items()}
                           for link in self.links}
         self._due: dict[tuple[str, str], float] = {}
         self._heartbeat_due = 0.0
         self._statustext_id = 0
-        self._warned: set[str] = set()
         self.ctx = telemetry.TelemetryContext(config.home, lambda: len(self.mission.snapshot.items))
         self.router = CommandRouter(bridge, lambda: config.home, self._ground_z, self._answer_local, self.rates.live)
         self.mission = MissionProtocol(lambda: config.home, self._send_to_peer, system_id=config.sysid,
@@ -91,8 +104,11 @@ class MavlinkEndpoint:
         for link in self.links:
             link.close()
 
-    def stats(self) -> dict[str, int]:
-        out = dict(self.counts)
+    def stats(self) -> dict[str, float]:
+        out: dict[str, float] = dict(self.counts)
+        out["param_list_restarts"] = self.param_lists.restarted
+        if self.param_echoes.latencies_s:  # from PARAM_SET to its echo, the value on disk
+            out["param_echo_ms_max"] = round(max(self.param_echoes.latencies_s) * 1e3, 2)
         for link in self.links:
             for k, v in link.counts.items():
                 out[f"{link.config.name}_{k}"] = v
@@ -124,8 +140,10 @@ class MavlinkEndpoint:
         self.bridge.pump()
         for link in self.links:
             for msg, addr in link.receive():
-                self._dispatch(msg, link, addr)
+                self._handle(msg, link, addr)
         self.router.flush()
+        self.param_lists.tick()
+        self.param_echoes.tick()
         self.mission.tick()
         self._send_statustexts()
         state = self.bridge.state
@@ -139,6 +157,22 @@ class MavlinkEndpoint:
         self.bridge.flush()
 
     # --- incoming -------------------------------------------------------------------------------------------
+    def _handle(self, msg: mavlink.MAVLink_message, link: Link, addr: Address) -> None:
+        """Dispatch one message in isolation: an exception in its handler costs that message alone (counted in
+        internal_errors, the first few logged) and a command is answered FAILED, never left unanswered."""
+        try:
+            self._dispatch(msg, link, addr)
+        except (KeyboardInterrupt, ConnectionError):
+            raise
+        except Exception as exc:
+            self.counts["internal_errors"] += 1
+            if self.counts["internal_errors"] <= 5:
+                self.log(f"internal error handling {msg.get_type()} (answered FAILED where it asks for an "
+                         f"answer): {exc!r}")
+            if msg.get_type() in ("COMMAND_LONG", "COMMAND_INT"):
+                link.send(S.MAVLink_command_ack_message(msg.command, S.MAV_RESULT_FAILED, 0, 0,
+                                                        msg.get_srcSystem(), msg.get_srcComponent()), addr)
+
     def _dispatch(self, msg: mavlink.MAVLink_message, link: Link, addr: Address) -> None:
         kind = msg.get_type()
         target = getattr(msg, "target_system", 0)
@@ -152,7 +186,8 @@ class MavlinkEndpoint:
             if msg.target_component in (0, 1):
                 self.router.handle(msg, link, addr)
         elif kind.startswith("PARAM_"):
-            if not handle_param_message(msg, self.params, lambda m: link.send(m, addr), self._warn):
+            if not handle_param_message(msg, self.params, lambda m: link.send(m, addr), self._warn, self.param_lists,
+                                        (link.config.name, addr), self.param_echoes):
                 self.counts["ignored"] += 1
         elif kind.startswith("MISSION_"):
             if not self.mission.handle(msg, (link, addr)):
@@ -228,12 +263,15 @@ class MavlinkEndpoint:
             self._send_state_period()
             return S.MAV_RESULT_ACCEPTED, ""
         if c == S.MAV_CMD_GET_MESSAGE_INTERVAL:
-            name = telemetry.NAMES_BY_ID.get(int(p[0])) if np.isfinite(p[0]) else None
+            msg_id = whole_number(p[0], 0, MESSAGE_ID_MAX)  # MESSAGE_INTERVAL.message_id is a uint16
+            if msg_id is None:
+                return S.MAV_RESULT_DENIED, ""
+            name = telemetry.NAMES_BY_ID.get(msg_id)
             interval = self.intervals[link.config.name].get(name) if name else None
-            us = -1 if interval is None else int(interval * 1e6)
-            if int(p[0]) == S.MAVLINK_MSG_ID_HEARTBEAT:
+            us = -1 if interval is None else min(int(interval * 1e6), INTERVAL_US_MAX)
+            if msg_id == S.MAVLINK_MSG_ID_HEARTBEAT:
                 us = int(HEARTBEAT_PERIOD_S * 1e6)
-            link.send(S.MAVLink_message_interval_message(int(p[0]) if np.isfinite(p[0]) else 0, us), addr)
+            link.send(S.MAVLink_message_interval_message(msg_id, us), addr)
             return S.MAV_RESULT_ACCEPTED, ""
         if c in (S.MAV_CMD_REQUEST_MESSAGE, S.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, S.MAV_CMD_GET_HOME_POSITION):
             msg_id = {S.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: S.MAVLINK_MSG_ID_AUTOPILOT_VERSION,

@@ -3,7 +3,9 @@ SET_ATTITUDE_TARGET -> an AttitudeTarget (world-frame attitude and collective th
 
 type_mask bits (MAVLink POSITION_TARGET_TYPEMASK): 1, 2, 4 ignore x, y, z; 8, 16, 32 ignore vx, vy, vz;
 accelerations, yaw and yaw rate are not used (yaw is given up after a failure anyway). A setpoint whose used
-fields are not finite, or in a frame other than LOCAL_NED / GLOBAL(_RELATIVE_ALT)_INT, is refused.
+fields are not finite, or in a frame other than LOCAL_NED / GLOBAL(_RELATIVE_ALT)_INT, is refused, and so is an
+implausible one: a position more than MAX_DISTANCE_M from home or outside MIN_HEIGHT_M..MAX_HEIGHT_M above it,
+a velocity above MAX_SPEED_M_S.
 
 SET_ATTITUDE_TARGET (PX4 semantics): q is body FRD -> NED (w, x, y, z); thrust is normalised 0..1, the fraction of
 the maximum collective thrust (all four rotors at thrust_max_n, also after a rotor loss). ATTITUDE_TARGET_TYPEMASK
@@ -42,6 +44,10 @@ IGNORE_BODY_RATES = (mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
 IGNORE_THRUST = mavlink.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE  # 64
 IGNORE_ATTITUDE = mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE  # 128
 QUATERNION_NORM_TOLERANCE = 0.05  # |q| within 1 +- this is normalised; farther from 1 it is refused
+# Plausible setpoints (docs/security.md): farther, higher or faster is refused with a STATUSTEXT, as a typo.
+MAX_DISTANCE_M = 1000.0  # horizontal distance from home (as DO_REPOSITION)
+MIN_HEIGHT_M, MAX_HEIGHT_M = -10.0, 500.0  # height above home
+MAX_SPEED_M_S = 20.0
 
 Setpoint = tuple[np.ndarray | None, np.ndarray | None]
 
@@ -75,8 +81,15 @@ def decode_setpoint(msg: mavlink.MAVLink_message, home: Home, ground_z_m: float)
             raise SetpointError(f"{name} is not finite")
     if position is None and velocity is None:
         raise SetpointError("type_mask ignores both position and velocity")
-    if velocity is not None and float(np.linalg.norm(velocity)) > 20.0:
-        raise SetpointError("velocity above 20 m/s")
+    if velocity is not None and float(np.linalg.norm(velocity)) > MAX_SPEED_M_S:
+        raise SetpointError(f"velocity above {MAX_SPEED_M_S:g} m/s")
+    if position is not None:
+        horizontal = float(np.hypot(position[0], position[1]))
+        height = float(position[2] - ground_z_m)
+        if horizontal > MAX_DISTANCE_M:
+            raise SetpointError(f"position {horizontal:.4g} m from home (at most {MAX_DISTANCE_M:g} m)")
+        if not MIN_HEIGHT_M <= height <= MAX_HEIGHT_M:
+            raise SetpointError(f"height {height:.4g} m outside {MIN_HEIGHT_M:g}..{MAX_HEIGHT_M:g} m above home")
     return position, velocity
 
 

@@ -64,6 +64,16 @@ def write_values(path: Path, values: Mapping[str, int | float]) -> None:
             os.close(dir_fd)
 
 
+def remove_stale_temporaries(path: Path) -> list[Path]:
+    """Delete the temporary files a write of ``path`` that was killed midway left (``.<name>.*.tmp``)."""
+    removed = []
+    for tmp in path.parent.glob(f".{path.name}.*.tmp"):
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+            removed.append(tmp)
+    return removed
+
+
 def move_aside(path: Path) -> Path:
     """Rename a bad file to ``<path>.corrupt-<UTC time>`` (kept for inspection) and return the new path."""
     aside = path.with_name(f"{path.name}.corrupt-{time.strftime('%Y%m%dT%H%M%SZ', time.gmtime())}")
@@ -84,13 +94,18 @@ class WriteBehind:
         self._pending: Mapping[str, int | float] | None = None
         self._busy = False
         self._closed = False
+        self.submitted = 0  # generation of the newest values submitted (1, 2, ...)
+        self.saved = 0  # generation of the newest values written (or whose write failed and was reported)
         self._thread = threading.Thread(target=self._run, name="param-writer", daemon=True)
         self._thread.start()
 
-    def submit(self, values: Mapping[str, int | float]) -> None:
+    def submit(self, values: Mapping[str, int | float]) -> int:
+        """Hand values over for writing; returns their generation (done once `saved` reaches it)."""
         with self._cond:
             self._pending = values
+            self.submitted += 1
             self._cond.notify()
+            return self.submitted
 
     def close(self, timeout_s: float = 5.0) -> bool:
         """Write what is pending and stop; False if that did not finish within timeout_s."""
@@ -106,9 +121,11 @@ class WriteBehind:
                 while self._pending is None and not self._closed:
                     self._cond.wait()
                 values, self._pending = self._pending, None
+                generation = self.submitted
                 if values is None:  # closed, nothing left
                     return
             try:
                 write_values(self.path, values)
             except OSError as exc:
                 self.on_error(f"parameters not saved to {self.path} ({exc}); they hold until the service stops")
+            self.saved = generation  # (an int written by this thread alone: read without the lock)

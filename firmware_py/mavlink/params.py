@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from enum import IntEnum
 from pathlib import Path
 
-from firmware_py.mavlink.param_file import WriteBehind, move_aside, read_values, write_values
+from firmware_py.mavlink.param_file import WriteBehind, move_aside, read_values, remove_stale_temporaries, write_values
 
 Value = int | float
 NAME_MAX = 16  # PARAM_VALUE.param_id is char[16]; pymavlink does the NUL padding
@@ -196,6 +196,7 @@ class ParamStore:
             self._values = list(self._defaults)
             if self.path is None:
                 return []
+            remove_stale_temporaries(self.path)  # a save killed midway; the file itself is whole (os.replace)
             raw_values, warnings = read_values(self.path)
             for name, value in raw_values.items():
                 spec = PARAMETERS[_INDEX[name]] if name in _INDEX else None
@@ -230,9 +231,17 @@ class ParamStore:
         assert self.path is not None
         changed = {s.name: v for s, v in zip(PARAMETERS, values, strict=True) if not s.read_only and v != s.default}
         if self._writer is not None:
-            self._writer.submit(changed)
+            self.last_generation = self._writer.submit(changed)
         else:
             write_values(self.path, changed)
+
+    # The write-behind generation of the newest set() (0: nothing pending); durable(g) once it is on disk.
+    last_generation = 0
+
+    def durable(self, generation: int) -> bool:
+        """Whether the values of write-behind generation `generation` are on disk (or their write failed and was
+        reported): a PARAM_SET is echoed only then."""
+        return self._writer is None or self._writer.saved >= generation
 
     def get(self, name: str) -> Value:
         """Current value of ``name`` (in its unit)."""
