@@ -130,14 +130,20 @@ class RunningSitl:
 @contextlib.contextmanager
 def start_sitl(*, speed: str = "1", controller: str = "lqi", vehicle: str = "mueller2014", seed: int = 0,
                params_path: Path | None = None, extra: tuple[str, ...] = (), instance: int | None = None,
-               ready_timeout: float = 60.0) -> Iterator[RunningSitl]:
+               ready_timeout: float = 60.0, signing_key: bytes | None = None) -> Iterator[RunningSitl]:
     """A running `fcsim sitl` (MAVLink on); stopped (SIGTERM) on exit. Raises RuntimeError if it does not come
-    up within ready_timeout s (the message holds its output)."""
+    up within ready_timeout s (the message holds its output). signing_key: a 32-byte MAVLink signing key the
+    vehicle starts with, signing on (connect with gcs_scripts.client.connect(..., signing_key=key))."""
     n = free_instance() if instance is None else instance
     with tempfile.TemporaryDirectory(prefix=f"fcsim-test-{n}-") as tmp:
         params = params_path or Path(tmp) / "params.json"
         gcs_port = free_udp_port()
         log_path = Path(tmp) / "sitl.log"
+        if signing_key is not None:
+            key_file = Path(tmp) / "signing.key"
+            key_file.touch(mode=0o600)
+            key_file.write_text(signing_key.hex())
+            extra = (*extra, "--signing-key", str(key_file))
         args = ("--instance", str(n), "--speed", speed, "--controller", controller, "--vehicle", vehicle,
                 "--seed", str(seed), "--params", str(params), "--gcs-target", f"127.0.0.1:{gcs_port}", *extra)
         with open(log_path, "wb") as out:
@@ -191,9 +197,10 @@ try:  # the pytest fixture, when pytest is there
     import pytest
 
     @pytest.fixture
-    def fcsim_sitl() -> Iterator[RunningSitl]:
-        """One fcsim instance (lockstep, --speed 1, LQI) for this test; see the module docstring."""
-        with start_sitl() as sitl:
+    def fcsim_sitl(request) -> Iterator[RunningSitl]:
+        """One fcsim instance (lockstep, --speed 1, LQI) for this test; see the module docstring. With
+        `@pytest.mark.parametrize("fcsim_sitl", [KEY], indirect=True)` it starts with that signing key."""
+        with start_sitl(signing_key=getattr(request, "param", None)) as sitl:
             yield sitl
 except ImportError:  # pragma: no cover
     pass

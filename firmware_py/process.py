@@ -44,6 +44,7 @@ from firmware_py.mavlink.link import LinkConfig, LinkError
 from firmware_py.mavlink.mission_nav import nav_items
 from firmware_py.mavlink.params import ParamStore
 from firmware_py.mavlink.relay import Channel, ControlBridge, RelayClosed
+from firmware_py.mavlink.signing import read_key_file
 from firmware_py.script import CommandScript, ScriptError
 from firmware_py.sequence import LockstepSequence, RealtimeSequence, Verdict
 from firmware_py.service import FrameGate, host_steal_s, serve, settle_memory
@@ -117,7 +118,9 @@ class FlightControllerProcess:
         self.links = LinkConfig.px4_defaults(args.instance, args.mavlink_bind, gcs_host=gcs_host, gcs_port=gcs_port,
                                              api_host=api_host, api_port=api_port)
         self.fixed_params = {"MAV_SYS_ID": sysid}
-        self.channel.send(("config", EndpointConfig(sysid, self.links, args.home), args.params, self.fixed_params))
+        key = read_key_file(args.signing_key) if args.signing_key else None
+        self.channel.send(("config", EndpointConfig(sysid, self.links, args.home, key), args.params,
+                           self.fixed_params))
 
     def _connect_endpoint(self, args: argparse.Namespace) -> None:
         """Wait for the endpoint to be up (LinkError if it could not bind its ports), then wire the autopilot."""
@@ -378,6 +381,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="where the API link sends (default 127.0.0.1:14540+N)")
     m.add_argument("--params", type=Path, default=None, metavar="FILE",
                    help="parameter file, kept across restarts (default: the instance's file in the state directory)")
+    m.add_argument("--signing-key", type=Path, metavar="FILE",
+                   help="MAVLink 2 signing key (64 hex digits, or a passphrase as MAVProxy's `signing setup`; the "
+                   "file readable by this user only): preset it and turn signing on (MAV_SIGN_CFG 1)")
     m.add_argument("--home", type=parse_home, default=DEFAULT_HOME, metavar="LAT,LON,ALT",
                    help="home latitude, longitude (deg) and altitude (m AMSL) (default PX4's 47.397742,8.545594,488)")
     return p
@@ -417,6 +423,12 @@ def main(argv: list[str] | None = None) -> int:
         args.params = default_params_path(args.instance)
     if args.zenoh_credentials is None:
         args.zenoh_credentials = default_directory(args.instance)
+    if args.signing_key is not None:
+        try:
+            read_key_file(args.signing_key)
+        except ValueError as exc:
+            log(f"error: --signing-key: {exc}")
+            return 2
     try:
         proc = FlightControllerProcess(args)
     except (AirframeError, ScriptError, PortInUse, LinkError, CredentialError, OSError) as exc:

@@ -146,10 +146,31 @@ def add_connection_argument(parser) -> None:
                         help=f"pymavlink connection string (default {DEFAULT_CONNECTION}: fcsim instance 0's API "
                         "link; instance N is 14540+N)")
     parser.add_argument("--timeout", type=float, default=30.0, help="seconds to wait for the vehicle (default 30)")
+    add_signing_argument(parser)
 
 
-def connect(url: str = DEFAULT_CONNECTION, timeout: float = 30.0, sysid: int | None = None) -> Vehicle:
-    """Listen on `url` until an autopilot's HEARTBEAT arrives (from `sysid`, if given).
+def add_signing_argument(parser) -> None:
+    parser.add_argument("--signing-key", type=signing_key_file, metavar="FILE",
+                        help="sign with this MAVLink 2 key (the vehicle's --signing-key file: 64 hex digits or a "
+                        "passphrase)")
+
+
+def signing_key_file(text: str) -> bytes:
+    """--signing-key FILE: the key in it (argparse error with the reason)."""
+    from pathlib import Path
+
+    from firmware_py.mavlink.signing import read_key_file
+
+    try:
+        return read_key_file(Path(text))
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def connect(url: str = DEFAULT_CONNECTION, timeout: float = 30.0, sysid: int | None = None,
+            signing_key: bytes | None = None) -> Vehicle:
+    """Listen on `url` until an autopilot's HEARTBEAT arrives (from `sysid`, if given); with `signing_key`, every
+    message is signed with it and only messages signed with it are read.
 
     Raises VehicleError for a connection string pymavlink cannot open (unknown host, bad port, no such device)
     and when no heartbeat arrives within `timeout` s (wall)."""
@@ -158,6 +179,8 @@ def connect(url: str = DEFAULT_CONNECTION, timeout: float = 30.0, sysid: int | N
     except Exception as exc:  # pymavlink raises ValueError, OSError, serial errors ... for bad strings
         raise VehicleError(f"cannot open connection {url!r}: {exc} (expected e.g. udpin:127.0.0.1:14540, "
                            "udpout:HOST:PORT, tcp:HOST:PORT)") from exc
+    if signing_key is not None:
+        conn.setup_signing(signing_key, sign_outgoing=True)
     vehicle = Vehicle(conn)
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:

@@ -32,6 +32,7 @@ from gcs_scripts.client import (
     CommandRefused,
     Vehicle,
     VehicleError,
+    add_signing_argument,
     bounded_float,
     connect,
     progress,
@@ -62,6 +63,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--hold-within", type=bounded_float(0.0, 100.0), default=0.5, metavar="M",
                         help="verdict: largest distance from the point of injection, m (default 0.5)")
     parser.add_argument("--json", action="store_true", help="print the results as one JSON object")
+    add_signing_argument(parser)
     return parser
 
 
@@ -102,7 +104,7 @@ def fly(url: str, args: argparse.Namespace) -> dict:
         progress(f"[{url} sysid {out['sysid']}] {text}")
 
     try:
-        with connect(url, args.timeout) as v:
+        with connect(url, args.timeout, signing_key=args.signing_key) as v:
             out["sysid"] = v.sysid
             v.wait_message("LOCAL_POSITION_NED", 10.0)
             if v.armed:

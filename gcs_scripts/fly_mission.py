@@ -102,7 +102,7 @@ def run(args: argparse.Namespace) -> int:
     if args.fail_rotor == 0:
         build_parser().error("--fail-rotor must be 1-4 here")
     progress(f"connecting to {args.connect}")
-    with connect(args.connect, args.timeout) as v:
+    with connect(args.connect, args.timeout, signing_key=args.signing_key) as v:
         v.wait_message("LOCAL_POSITION_NED", 5.0)
         if v.armed:
             raise VehicleError("the vehicle is already armed: fly_mission starts from the ground")

@@ -92,7 +92,7 @@ class Timeline:
 
 def fly(args: argparse.Namespace) -> int:
     progress(f"connecting to {args.connect}")
-    with connect(args.connect, args.timeout) as v:
+    with connect(args.connect, args.timeout, signing_key=args.signing_key) as v:
         progress(f"vehicle sysid {v.sysid}, mode {v.mode}")
         v.request_position_rate(args.rate)
         v.wait_message("LOCAL_POSITION_NED", 5.0)

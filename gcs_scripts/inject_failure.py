@@ -67,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
     if 0 in args.rotors and len(args.rotors) > 1:
         build_parser().error("rotor 0 means all rotors: give it alone")
     progress(f"connecting to {args.connect}")
-    with connect(args.connect, args.timeout) as v:
+    with connect(args.connect, args.timeout, signing_key=args.signing_key) as v:
         v.wait_message("LOCAL_POSITION_NED", 5.0)
         start = np.array(v.position_ned())
         t_cmd = v.time_s

@@ -56,7 +56,7 @@ def _cell(value: object) -> object:
 def run(args: argparse.Namespace) -> int:
     path = args.output or Path(f"flight-{datetime.now():%Y%m%d-%H%M%S}.csv")
     progress(f"connecting to {args.connect}")
-    with connect(args.connect, args.timeout) as v:
+    with connect(args.connect, args.timeout, signing_key=args.signing_key) as v:
         if args.rate > 0:
             v.request_position_rate(args.rate)
         v.wait_message("LOCAL_POSITION_NED", 5.0)

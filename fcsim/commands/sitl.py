@@ -20,6 +20,7 @@ ENVIRONMENT = {  # option -> the environment variable that gives its default (a 
     "mavlink_bind": "FCSIM_MAVLINK_BIND",
     "gcs_target": "FCSIM_GCS_TARGET",
     "api_target": "FCSIM_API_TARGET",
+    "signing_key": "FCSIM_SIGNING_KEY",
 }
 TRUE_WORDS, FALSE_WORDS = ("1", "true", "yes", "on"), ("", "0", "false", "no", "off")
 
@@ -78,6 +79,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="where the API link sends (default 127.0.0.1:14540+N)" + _env_help("api_target"))
     m.add_argument("--params", metavar="FILE", help="parameter file kept across restarts (default "
                    "$FCSIM_STATE_DIR or ~/.local/state/fcsim/instance-N/params.json)")
+    m.add_argument("--signing-key", metavar="FILE", default=env_default("signing_key", None),
+                   help="MAVLink 2 signing key file (64 hex digits or a passphrase, readable by you only): signing "
+                   "on, only messages signed with it are obeyed (docs/security.md)" + _env_help("signing_key"))
     m.add_argument("--home", metavar="LAT,LON,ALT", help="home position (default PX4's 47.397742,8.545594,488)")
     p.set_defaults(run=run)
 
@@ -85,7 +89,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def fc_options(args: argparse.Namespace) -> tuple[str, ...]:
     """The MAVLink options, as the flight-controller process takes them."""
     out: list[str] = ["--no-mavlink"] if args.no_mavlink else []
-    for name in ("mavlink_bind", "gcs_target", "api_target", "params", "home"):
+    for name in ("mavlink_bind", "gcs_target", "api_target", "params", "home", "signing_key"):
         value = getattr(args, name)
         if value is not None:
             out += [f"--{name.replace('_', '-')}", str(value)]
@@ -106,6 +110,15 @@ def _check_mavlink_options(args: argparse.Namespace) -> None:
                 parse(value)
             except argparse.ArgumentTypeError as exc:
                 raise CommandError(f"{option} {exc}") from None
+    if args.signing_key is not None:
+        from pathlib import Path
+
+        from firmware_py.mavlink.signing import read_key_file
+
+        try:
+            read_key_file(Path(args.signing_key))
+        except ValueError as exc:
+            raise CommandError(f"--signing-key: {exc}") from None
 
 
 def _interrupt(signum: int, _frame) -> None:

@@ -36,6 +36,7 @@ from firmware_py.mavlink.offboard import SetpointError, SetpointRate, decode_att
 from firmware_py.mavlink.param_protocol import DurableEchoes, ParamLists, handle_param_message
 from firmware_py.mavlink.params import ParamStore
 from firmware_py.mavlink.relay import EndpointBridge
+from firmware_py.mavlink.signing import KeyStore, Signing
 
 S = mavlink
 POLL_S = 0.002  # wall s: the longest wait between two rounds (heartbeat, streams, command deadlines)
@@ -70,19 +71,23 @@ class EndpointConfig:
     sysid: int
     links: tuple[LinkConfig, ...]
     home: Home
+    signing_key: bytes | None = None  # --signing-key: preset, and signing on (MAV_SIGN_CFG = 1)
 
 
 class MavlinkEndpoint:
     def __init__(self, config: EndpointConfig, bridge: EndpointBridge, params: ParamStore,
                  on_mission: Callable[[tuple[MissionItem, ...]], None],
-                 log: Callable[[str], None] = lambda m: sys.stderr.write(m + "\n")) -> None:
+                 log: Callable[[str], None] = lambda m: sys.stderr.write(m + "\n"),
+                 keys: KeyStore | None = None) -> None:
         self.config = config
         self.bridge = bridge
         self.params = params
         self.watch = bridge.watch
         self.log = log
+        self.keys = keys or KeyStore(None)
         self._warned: set[str] = set()
-        self.links = [Link(c, config.sysid) for c in config.links]
+        self.signing = self._load_signing()
+        self.links = [Link(c, config.sysid, self.signing, link_id=i) for i, c in enumerate(config.links)]
         self.counts: Counter[str] = Counter()
         self.rates = SetpointRate()
         self.param_lists = ParamLists(params)
@@ -100,7 +105,26 @@ class MavlinkEndpoint:
         self._send_state_period()
 
     # --- lifecycle --------------------------------------------------------------------------------------
+    def _load_signing(self) -> Signing:
+        """The key and newest timestamp kept beside the parameters, or the preset key (which turns signing on)."""
+        key, stamp, warnings = self.keys.load()
+        for text in warnings:
+            self.log(text)
+        signing = Signing(key, timestamp=stamp)
+        if self.config.signing_key is not None:
+            signing.set_key(self.config.signing_key)
+            self.params.set("MAV_SIGN_CFG", 1)
+            self._save_keys(signing)
+        return signing
+
+    def _save_keys(self, signing: Signing | None = None, force: bool = True) -> None:
+        try:
+            self.keys.save(signing or self.signing, force=force)
+        except OSError as exc:
+            self._warn_once("signing file", f"Signing key not saved ({exc.strerror})")
+
     def close(self) -> None:
+        self._save_keys()
         for link in self.links:
             link.close()
 
@@ -138,6 +162,7 @@ class MavlinkEndpoint:
     def poll(self) -> None:
         """One round: what the flight controller sent, every datagram waiting, answers, telemetry due."""
         self.bridge.pump()
+        self.signing.enabled = int(self.params.get("MAV_SIGN_CFG")) == 1
         for link in self.links:
             for msg, addr in link.receive():
                 self._handle(msg, link, addr)
@@ -145,6 +170,7 @@ class MavlinkEndpoint:
         self.param_lists.tick()
         self.param_echoes.tick()
         self.mission.tick()
+        self._save_keys(force=False)  # the newest timestamp, every signing.PERSIST_EVERY_S
         self._send_statustexts()
         state = self.bridge.state
         now = time.monotonic()
@@ -203,6 +229,8 @@ class MavlinkEndpoint:
                 link.send(S.MAVLink_timesync_message(time.monotonic_ns(), msg.ts1), addr)
         elif kind == "FILE_TRANSFER_PROTOCOL":
             self._ftp_nak(msg, link, addr)
+        elif kind == "SETUP_SIGNING":
+            self._setup_signing(msg)
         else:
             self.counts["ignored"] += 1
 
@@ -228,6 +256,22 @@ class MavlinkEndpoint:
         self.rates.mark()
         self.watch.last_setpoint_wall_s = time.monotonic()
         self.bridge.post(request)
+
+    def _setup_signing(self, msg: mavlink.MAVLink_message) -> None:
+        """A new key (all zeros: no key). Unsigned only while no key is set (trust on first use), afterwards only
+        signed with the current key (a signed frame got here only if its signature was checked)."""
+        if msg.target_system != self.config.sysid:
+            self.counts["other_system"] += 1
+            return
+        if self.signing.key is not None and not msg._signed:
+            self.counts["setup_signing_refused"] += 1
+            self._warn("Signing setup refused: not signed with the current key")
+            return
+        key = bytes(msg.secret_key)
+        self.signing.set_key(key if any(key) else None, msg.initial_timestamp)
+        self.counts["setup_signing"] += 1
+        self._save_keys()
+        self.bridge.events.put((S.MAV_SEVERITY_NOTICE, "Signing key set" if any(key) else "Signing key removed"))
 
     def _ftp_nak(self, msg: mavlink.MAVLink_message, link: Link, addr: Address) -> None:
         """No MAVLink FTP here: NAK every request, so clients fall back to the parameter protocol."""

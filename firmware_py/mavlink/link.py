@@ -19,6 +19,8 @@ from dataclasses import dataclass
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
+from firmware_py.mavlink.signing import Signing, Verdict, is_signed  # noqa: E402
+
 GCS_REMOTE_PORT = 14550
 GCS_LOCAL_BASE = 18570
 API_REMOTE_BASE = 14540
@@ -39,10 +41,10 @@ V2_MAGIC, V1_MAGIC = 0xFD, 0xFE
 V2_OVERHEAD, V1_OVERHEAD, SIGNATURE_LEN = 12, 8, 13
 
 
-def whole_frames(data: bytes) -> bool:
-    """True if the datagram is a sequence of complete MAVLink 1/2 frames by their magic and length bytes
-    (CRCs are checked by the parser)."""
-    pos, n = 0, len(data)
+def frame_ends(data: bytes) -> list[int] | None:
+    """Where each frame of the datagram ends, if it is a sequence of complete MAVLink 1/2 frames by their magic and
+    length bytes (CRCs are checked by the parser); None if it is not."""
+    pos, n, ends = 0, len(data), []
     while pos < n:
         magic = data[pos]
         if magic == V2_MAGIC and pos + 3 <= n:
@@ -50,9 +52,15 @@ def whole_frames(data: bytes) -> bool:
         elif magic == V1_MAGIC and pos + 2 <= n:
             size = V1_OVERHEAD + data[pos + 1]
         else:
-            return False
+            return None
         pos += size
-    return pos == n
+        ends.append(pos)
+    return ends if pos == n else None
+
+
+def whole_frames(data: bytes) -> bool:
+    """True if the datagram is a sequence of complete MAVLink 1/2 frames (frame_ends)."""
+    return frame_ends(data) is not None
 
 
 @dataclass(frozen=True)
@@ -88,9 +96,11 @@ def _large_receive_buffer(sock: socket.socket) -> None:
 class Link:
     """A UDP MAVLink 2 link of the autopilot (sysid, compid 1). Not thread-safe: one thread owns it."""
 
-    def __init__(self, config: LinkConfig, sysid: int) -> None:
+    def __init__(self, config: LinkConfig, sysid: int, signing: Signing | None = None, link_id: int = 0) -> None:
         self.config = config
         self.sysid = sysid
+        self.signing = signing if signing is not None else Signing()  # shared by the vehicle's links
+        self.link_id = link_id  # MAVLink signing's link id of this link
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         _large_receive_buffer(self.sock)
         try:
@@ -136,6 +146,10 @@ class Link:
 
     def send(self, msg: mavlink.MAVLink_message, to: Address | None = None) -> None:
         """Send to one address, or to the default target and every peer."""
+        signing, own = self.signing, self.mav.signing
+        own.sign_outgoing = signing.key is not None  # signed while the vehicle has a key
+        if own.sign_outgoing:
+            own.secret_key, own.link_id, own.timestamp = signing.key, self.link_id, signing.next_timestamp()
         buf = msg.pack(self.mav)
         self.mav.seq = (self.mav.seq + 1) % 256
         for addr in [to] if to is not None else self.destinations():
@@ -157,8 +171,12 @@ class Link:
                 self.counts["socket_errors"] += 1
                 continue
             self.counts["datagrams"] += 1
-            if not whole_frames(data):  # cheap check first: resynchronising on garbage byte by byte is slow
+            ends = frame_ends(data)
+            if ends is None:  # cheap check first: resynchronising on garbage byte by byte is slow
                 self.counts["bad"] += 1
+                continue
+            data = self._admitted(data, ends)
+            if not data:
                 continue
             parser = self.parser
             parser.buf, parser.buf_index, parser.have_prefix_error = bytearray(), 0, False
@@ -179,9 +197,28 @@ class Link:
                     self.counts["own_echo"] += 1  # our own message looped back: ignore
                     continue
                 self.counts["valid"] += 1
+                # a signed frame got here only if its signature checked out against the key (Signing.admit)
+                msg._signed = self.signing.key is not None and is_signed(msg.get_msgbuf())
                 self._learn(addr)
                 out.append((msg, addr))
         return out
+
+    def _admitted(self, data: bytes, ends: list[int]) -> bytes:
+        """The frames of a datagram that signing lets through (signing.Signing.admit); the others are counted by
+        why they were dropped."""
+        signing = self.signing
+        if not signing.enabled and signing.key is None:
+            return data
+        kept, start = [], 0
+        for end in ends:
+            frame = data[start:end]
+            verdict = signing.admit(frame)
+            if verdict is Verdict.ACCEPTED:
+                kept.append(frame)
+            else:
+                self.counts[verdict.value] += 1
+            start = end
+        return b"".join(kept)
 
     def _fresh_parser(self) -> mavlink.MAVLink:
         mav = mavlink.MAVLink(None, srcSystem=self.sysid, srcComponent=AUTOPILOT_COMPONENT)

@@ -130,6 +130,10 @@ PARAMETERS: tuple[ParamSpec, ...] = (
               ((0, "position, i.e. hold"), (3, "return"), (4, "land"), (5, "hold"), (6, "terminate"))),
     ParamSpec("MAV_SYS_ID", _I, 1, 1, 250, "", "MAVLink system id (read-only in fcsim: it is 1 + instance, from "
               "the command line).", read_only=True),
+    ParamSpec("MAV_SIGN_CFG", _I, 0, 0, 1, "", "MAVLink 2 signing (docs/security.md). 0: off (frames that are "
+              "signed are still checked); 1: on, only frames signed with the vehicle's key are accepted (PX4's 1 "
+              "exempts USB, which fcsim does not have; PX4's 2 is fcsim's 1). fcsim sitl --signing-key sets it to 1.",
+              ((0, "off"), (1, "on"))),
 )
 _INDEX = {spec.name: i for i, spec in enumerate(PARAMETERS)}
 

@@ -22,11 +22,13 @@ import os
 import signal
 import socket
 import sys
+from pathlib import Path
 
 from firmware_py.mavlink.endpoint import EndpointConfig, MavlinkEndpoint
 from firmware_py.mavlink.link import LinkError
 from firmware_py.mavlink.params import ParamStore
 from firmware_py.mavlink.relay import Channel, EndpointBridge, RelayClosed
+from firmware_py.mavlink.signing import KEY_FILE, KeyStore
 from firmware_py.service import die_with_parent, lock_memory
 
 CONFIG_TIMEOUT_S = 30.0
@@ -66,7 +68,8 @@ def serve(channel: Channel, parent_pid: int) -> int:
 
     params.write_behind(save_failed)
     try:
-        endpoint = MavlinkEndpoint(config, bridge, params, lambda items: channel.send(("mission", items)), log)
+        keys = KeyStore(Path(params_path).parent / KEY_FILE if params_path else None)
+        endpoint = MavlinkEndpoint(config, bridge, params, lambda items: channel.send(("mission", items)), log, keys)
     except LinkError as exc:
         channel.send(("error", str(exc)))
         channel.flush()
