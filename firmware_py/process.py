@@ -358,6 +358,7 @@ class FlightControllerProcess:
             stats["mavlink"] = self._stop_endpoint()
         sys.stderr.write(f"fc stats: {json.dumps(stats)}\n")
         sys.stderr.flush()
+        self.sensors.close()
         self.session.close()
 
 

@@ -224,6 +224,7 @@ class FrameInbox:
         self._waker: threading.Thread | None = None
         self._spin = True  # the last frame came within SPIN_S: spin for the next one (else sleep at once)
         self.oversize = 0  # payloads larger than any frame, dropped unread
+        self._closed = False
 
     def get(self, timeout: float | None) -> bytes | None:
         """The next frame's payload, or None after timeout seconds (to within 2 WAKE_S)."""
@@ -269,8 +270,15 @@ class FrameInbox:
             self._waker = threading.Thread(target=self._wake_sleeper, name="frame inbox waker", daemon=True)
             self._waker.start()
 
+    def close(self) -> None:
+        """Stop the waking thread before the session closes: a thread still inside zenoh while the interpreter
+        finalises can abort the process ("FATAL: exception not rethrown", seen once under load at exit)."""
+        self._closed = True
+        if self._waker is not None:
+            self._waker.join(2 * WAKE_S)
+
     def _wake_sleeper(self) -> None:
-        while True:
+        while not self._closed:
             time.sleep(WAKE_S)
             since = self._asleep_since
             if since is not None and time.monotonic() - since >= WAKE_S:

@@ -260,6 +260,7 @@ class PhysicsProcess:
             f"({w.sim.time_s / loop_s:.1f}x real time); {self.resends} re-requests, "
             f"{self.gate.rejected} rejected frames"
         )
+        self.actuators.close()
         self.session.close()
 
 
