@@ -141,6 +141,14 @@ def bounded_float(low: float, high: float) -> Callable[[str], float]:
     return parse
 
 
+def host_port(text: str) -> tuple[str, int]:
+    """HOST:PORT on the command line (an argparse type)."""
+    host, _, port = text.rpartition(":")
+    if not host or not port.isdigit():
+        raise argparse.ArgumentTypeError(f"expected HOST:PORT, got {text!r}")
+    return host, int(port)
+
+
 def add_connection_argument(parser) -> None:
     parser.add_argument("--connect", default=DEFAULT_CONNECTION, metavar="URL",
                         help=f"pymavlink connection string (default {DEFAULT_CONNECTION}: fcsim instance 0's API "

@@ -24,17 +24,10 @@ import time
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
 
-from gcs_scripts.client import EXIT_OK, bounded_float, progress
+from gcs_scripts.client import EXIT_OK, bounded_float, host_port, progress
 
 M = mavutil.mavlink
 BATCH_S = 0.005
-
-
-def _host_port(text: str) -> tuple[str, int]:
-    host, _, port = text.rpartition(":")
-    if not host or not port.isdigit():
-        raise argparse.ArgumentTypeError(f"expected HOST:PORT, got {text!r}")
-    return host, int(port)
 
 
 def datagrams(target_sysid: int, seed: int) -> tuple[list[bytes], list[bytes]]:
@@ -67,7 +60,7 @@ def datagrams(target_sysid: int, seed: int) -> tuple[list[bytes], list[bytes]]:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m gcs_scripts.flood", description=__doc__.split("\n\n")[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--target", type=_host_port, default=("127.0.0.1", 14580), metavar="HOST:PORT",
+    parser.add_argument("--target", type=host_port, default=("127.0.0.1", 14580), metavar="HOST:PORT",
                         help="the vehicle's UDP port (default 127.0.0.1:14580: instance 0's API link)")
     parser.add_argument("--sysid", type=int, default=1, help="the vehicle's system id (default 1)")
     parser.add_argument("--rate", type=bounded_float(1, 200000), default=5000.0, help="datagrams per second")
