@@ -6,7 +6,9 @@
 # BASE: any Debian-like image with python3 (>= 3.11) and its venv module; the default is the official slim
 # Python image. WHEELS + PIP_NO_INDEX=1: install only from a wheelhouse in the build context (offline builds).
 # Configuration: the FCSIM_* environment variables (see README, "Docker") or `fcsim sitl` arguments after the
-# image name.
+# image name. The MAVLink ports bind 0.0.0.0: give the vehicle a signing key where they are reachable, e.g.
+# `-v $PWD/key:/run/fcsim/key:ro -e FCSIM_SIGNING_KEY=/run/fcsim/key` (owned by uid 10001, mode 600;
+# docs/security.md).
 ARG BASE=python:3.11-slim
 
 FROM ${BASE} AS builder
