@@ -1,7 +1,8 @@
 """Issue 18's fuzz benchmark: 10^6 fuzzed MAVLink messages and 10^5 fuzzed zenoh frames against a hovering
 instance (lockstep at --speed 1), the same code as tests/test_fuzz.py (fcsim.fuzzing) at 100 and 10 times the
 volume. Figures: messages sent, crashes (a process of the instance ended), stalls (telemetry gaps over 1 s of
-wall time), the worst deviation of the hovering vehicle, each process's memory before and after.
+wall time), the worst deviation of the hovering vehicle, each process's memory before and after; first a control
+run of the same instance hovering without fuzzing (what memory and telemetry do anyway).
 
     .venv/bin/python benchmarks/fuzz.py [--mavlink 1000000] [--frames 100000] [--rate 5000] [--json]
 
@@ -19,7 +20,7 @@ import time
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from fcsim.fuzzing import fly_through, hovering, send_frames, send_mavlink  # noqa: E402
+from fcsim.fuzzing import fly_through, hovering, idle, send_frames, send_mavlink  # noqa: E402
 from fcsim.testing import start_sitl  # noqa: E402
 from firmware_py.service import host_steal_s  # noqa: E402
 
@@ -31,12 +32,14 @@ def main() -> int:
     p.add_argument("--mavlink", type=int, default=1_000_000, help="fuzzed MAVLink messages (default 10^6)")
     p.add_argument("--frames", type=int, default=100_000, help="fuzzed zenoh frames (default 10^5)")
     p.add_argument("--rate", type=float, default=5000.0, help="MAVLink messages per second (default 5000)")
+    p.add_argument("--control", type=float, default=30.0, help="s of hovering without fuzzing first (default 30)")
     p.add_argument("--json", action="store_true")
     args = p.parse_args()
     rows = []
     steal = host_steal_s()
     with start_sitl(speed="1") as sitl, hovering(sitl) as v:
-        for what, work in (("MAVLink", lambda: send_mavlink(sitl, args.mavlink, args.rate)),
+        for what, work in (("control", lambda: idle(args.control)),
+                           ("MAVLink", lambda: send_mavlink(sitl, args.mavlink, args.rate)),
                            ("zenoh", lambda: send_frames(sitl, v, args.frames))):
             started = time.monotonic()
             print(f"fuzzing with {what} ...", file=sys.stderr, flush=True)

@@ -12,6 +12,9 @@ resident memory before and after (MB).
 from __future__ import annotations
 
 import contextlib
+import json
+import subprocess
+import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -22,7 +25,6 @@ from fcsim.testing import RunningSitl, instance_processes
 from firmware_py.mavlink.link import API_LOCAL_BASE
 from firmware_py.transport import observer_session
 from firmware_py.zenoh_auth import Role, default_directory, load
-from gcs_scripts import fuzz
 from gcs_scripts.client import M, Vehicle, connect
 
 FRAMES_PER_BURST = 500  # zenoh frames, then a 20 ms pause: ~10^4 frames in a few seconds
@@ -97,8 +99,18 @@ def fly_through(sitl: RunningSitl, v: Vehicle, work: Callable[[], dict]) -> Repo
 
 
 def send_mavlink(sitl: RunningSitl, count: int, rate: float = 2500.0, seed: int = 18) -> dict:
-    """count hover-safe fuzzed MAVLink frames to the instance's API link (gcs_scripts.fuzz)."""
-    return fuzz.send(("127.0.0.1", API_LOCAL_BASE + sitl.instance), count, rate, sitl.sysid, seed)
+    """count hover-safe fuzzed MAVLink frames to the instance's API link: gcs_scripts.fuzz in a process of its own,
+    so that making frames never holds up the watching client (a telemetry gap is then the vehicle's)."""
+    command = [sys.executable, "-m", "gcs_scripts.fuzz", "--target", f"127.0.0.1:{API_LOCAL_BASE + sitl.instance}",
+               "--sysid", str(sitl.sysid), "--count", str(count), "--rate", str(rate), "--seed", str(seed)]
+    done = subprocess.run(command, capture_output=True, text=True, timeout=60 + 2 * count / rate, check=True)
+    return json.loads(done.stdout)
+
+
+def idle(seconds: float) -> dict:
+    """No fuzzing: the control run (what memory and telemetry do meanwhile anyway)."""
+    time.sleep(seconds)
+    return {"idle_s": seconds}
 
 
 def send_frames(sitl: RunningSitl, v: Vehicle, count: int, seed: int = 18) -> dict:

@@ -96,8 +96,7 @@ def open_session(listen: list[str], connect: list[str], security: dict | None = 
                     "retry": {"period_init_ms": 50, "period_max_ms": 500, "period_increase_factor": 1.5}},
         # Lockstep exchanges one small frame each way per tick: no batching (every peer must agree). No shared
         # memory: zenoh would put payloads from 3 kB up into a 16 MiB pool mapped into the receiver (measured:
-        # +22 MB per process under large payloads); without it the low-latency transport, which has no
-        # fragmentation, carries no message above 64 kB at all, and fcsim's frames are below 1.2 kB.
+        # +22 MB per process under large payloads); fcsim's frames are below 1.2 kB.
         "transport": {"unicast": {"lowlatency": True, "qos": {"enabled": False}},
                       "shared_memory": {"enabled": False}},
     }
@@ -201,8 +200,9 @@ class Inbox:
 SPIN_S = 0.0005
 # A get() asleep in zenoh's channel is woken this often (s) to look at its timeout and let signal handlers run.
 WAKE_S = 0.005
-FRAME_RING = 16  # frames a FrameInbox keeps unread (32 ms of real-time frames); a newer one pushes the oldest out,
-# and a flood holds at most this many (each at most 64 kB: open_session)
+FRAME_RING = 8  # frames a FrameInbox keeps unread (16 ms of real-time frames); a newer one pushes the oldest out,
+# and a flood of large payloads holds at most this many (10,000 fuzzed frames on the sensor key, a tenth of them
+# 70-200 kB: the flight controller +6.6 MB with 8, +10 MB with 16)
 _DELETE = zenoh.SampleKind.DELETE
 
 
