@@ -25,7 +25,7 @@ from fcsim.testing import RunningSitl, instance_processes
 from firmware_py.mavlink.link import API_LOCAL_BASE
 from firmware_py.transport import observer_session
 from firmware_py.zenoh_auth import Role, default_directory, load
-from gcs_scripts.client import M, Vehicle, connect
+from gcs_scripts.client import CommandRefused, M, Vehicle, connect
 
 FRAMES_PER_BURST = 500  # zenoh frames, then a 20 ms pause: ~10^4 frames in a few seconds
 
@@ -55,12 +55,25 @@ def hovering(sitl: RunningSitl, height_m: float = 2.0) -> Iterator[Vehicle]:
     """A pymavlink client of the instance, its vehicle taken off and settled at height_m."""
     with connect(sitl.pymavlink_url, sysid=sitl.sysid) as v:
         v.request_position_rate(50.0)
-        v.arm()
-        v.takeoff(height_m)
+        _busy_retry(v.arm)
+        _busy_retry(lambda: v.takeoff(height_m))
         v.wait_height(height_m, tolerance_m=0.05)
         north, east, _ = v.position_ned()
         v.wait_settled((north, east, -height_m), tolerance_m=0.03, speed_m_s=0.05, hold_s=1.0, timeout=20.0)
         yield v
+
+
+def _busy_retry(command: Callable[[], None], attempts: int = 10) -> None:
+    """A command again while the vehicle answers TEMPORARILY_REJECTED (its loop did not take the command within
+    0.4 s of wall time: a busy host), then as it comes."""
+    for _ in range(attempts - 1):
+        try:
+            return command()
+        except CommandRefused as exc:
+            if exc.result != M.MAV_RESULT_TEMPORARILY_REJECTED:
+                raise
+            time.sleep(0.5)
+    command()
 
 
 def fly_through(sitl: RunningSitl, v: Vehicle, work: Callable[[], dict]) -> Report:
