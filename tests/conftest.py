@@ -1,4 +1,5 @@
-"""Shared by the tests: the `fcsim_sitl` fixture (fcsim.testing), one instance allocator for every test that starts
+"""Shared by the tests: the `fcsim_sitl` fixture (fcsim.testing), `ground_sitl` (one instance on the ground per test
+module) and `vehicle` (a pymavlink client of it), one instance allocator for every test that starts
 processes (`instances`), the processes of an instance as /proc shows them (in this test's network namespace only),
 waiting on observable state, SITL processes started as a user would, and wire frames to send. BLAS kernels are
 pinned before numpy loads, as the command line pins them (firmware_py/numerics.py)."""
@@ -31,7 +32,8 @@ import pytest
 from fcsim.sitl.launcher import Instance, InstanceConfig
 from firmware_py import wire
 from firmware_py.frames import ActuatorFrame, SensorFrame
-from firmware_py.transport import Inbox, key, open_session, zenoh_port
+from firmware_py.transport import Inbox, key, observer_session
+from firmware_py.zenoh_auth import Role, default_directory, load
 
 pytest_plugins = ["fcsim.testing"]
 
@@ -144,9 +146,10 @@ def children_up(errlog: Path) -> bool:
 
 
 @contextmanager
-def probe(instance: int):
-    """Our own zenoh session, connected to both processes of the instance (as a third peer would)."""
-    session = open_session([], [f"tcp/127.0.0.1:{zenoh_port(instance, role)}" for role in ("physics", "fc")])
+def probe(instance: int, role: Role = Role.OBSERVER, peers: tuple[str, ...] = ("physics", "fc")):
+    """Our own zenoh session, connected to the processes of the instance (as a third peer would), with the
+    instance's credentials: an observer, or standing in for one process (`role`) towards the other."""
+    session = observer_session(instance, load(default_directory(instance)), role, peers)
     try:
         yield session
     finally:
@@ -281,3 +284,21 @@ def pytest_runtest_setup(item: pytest.Item) -> None:
         stolen = steal_fraction()
         if stolen is not None:
             skip_if_stolen(stolen, 1.0, "before the test")
+
+
+# --- one instance on the ground per test module, and a pymavlink client of it ------------------------------------
+@pytest.fixture(scope="module")
+def ground_sitl():
+    """One instance on the ground for the tests that do not fly (module scope: started once)."""
+    from fcsim.testing import start_sitl
+
+    with start_sitl() as sitl:
+        yield sitl
+
+
+@pytest.fixture
+def vehicle(ground_sitl):
+    from gcs_scripts.client import connect
+
+    with connect(ground_sitl.pymavlink_url, sysid=ground_sitl.sysid) as v:
+        yield v

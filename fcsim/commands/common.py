@@ -23,6 +23,7 @@ ENVIRONMENT = {  # option -> the environment variable that gives its default (a 
     "mavlink_bind": "FCSIM_MAVLINK_BIND",
     "gcs_target": "FCSIM_GCS_TARGET",
     "api_target": "FCSIM_API_TARGET",
+    "signing_key": "FCSIM_SIGNING_KEY",
 }
 TRUE_WORDS, FALSE_WORDS = ("1", "true", "yes", "on"), ("", "0", "false", "no", "off")
 

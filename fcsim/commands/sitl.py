@@ -50,6 +50,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="where the API link sends (default 127.0.0.1:14540+N)" + env_help("api_target"))
     m.add_argument("--params", metavar="FILE", help="parameter file kept across restarts (default "
                    "$FCSIM_STATE_DIR or ~/.local/state/fcsim/instance-N/params.json)")
+    m.add_argument("--signing-key", metavar="FILE", default=env_default("signing_key", None),
+                   help="MAVLink 2 signing key file (64 hex digits or a passphrase, readable by you only): signing "
+                   "on, only messages signed with it are obeyed (docs/security.md)" + env_help("signing_key"))
     m.add_argument("--home", metavar="LAT,LON,ALT", help="home position (default PX4's 47.397742,8.545594,488)")
     p.set_defaults(run=run)
 
@@ -57,11 +60,35 @@ def register(sub: argparse._SubParsersAction) -> None:
 def fc_options(args: argparse.Namespace) -> tuple[str, ...]:
     """The MAVLink options, as the flight-controller process takes them."""
     out: list[str] = ["--no-mavlink"] if args.no_mavlink else []
-    for name in ("mavlink_bind", "gcs_target", "api_target", "params", "home"):
+    for name in ("mavlink_bind", "gcs_target", "api_target", "params", "home", "signing_key"):
         value = getattr(args, name)
         if value is not None:
             out += [f"--{name.replace('_', '-')}", str(value)]
     return tuple(out)
+
+
+def _check_mavlink_options(args: argparse.Namespace) -> None:
+    """The flight controller's own checks of the MAVLink values, now (not after both processes started), as one
+    line each."""
+    from firmware_py.process import parse_home, parse_host_port
+
+    checks = (("--home", args.home, parse_home), ("--gcs-target", args.gcs_target, parse_host_port),
+              ("--api-target", args.api_target, parse_host_port))
+    for option, value, parse in checks:
+        if value is not None:
+            try:
+                parse(value)
+            except argparse.ArgumentTypeError as exc:
+                raise CommandError(f"{option} {exc}") from None
+    if args.signing_key is not None:
+        from pathlib import Path
+
+        from firmware_py.mavlink.signing import read_key_file
+
+        try:
+            read_key_file(Path(args.signing_key))
+        except ValueError as exc:
+            raise CommandError(f"--signing-key: {exc}") from None
 
 
 def _interrupt(signum: int, _frame) -> None:
@@ -117,13 +144,10 @@ def _serve(args: argparse.Namespace) -> int:
         args.plant = str(Path(args.plant).resolve()) if Path(args.plant).suffix == ".toml" else args.plant
     if args.scenario and args.scenario not in SCENARIOS:
         raise CommandError(f"unknown scenario {args.scenario!r}; available: {', '.join(SCENARIOS)}")
+    if not 0 <= args.seed < 2**32:
+        raise CommandError(f"--seed {args.seed}: expected a whole number within 0..{2**32 - 1}")
+    _check_mavlink_options(args)
     options = fc_options(args)
-    from firmware_py.process import build_parser
-
-    try:  # the flight controller's own parser checks the values now, not after both processes started
-        build_parser().parse_args(["--instance", str(args.instance), *options])
-    except SystemExit:
-        raise CommandError("bad MAVLink option (see above)") from None
     config = InstanceConfig(args.instance, args.vehicle, args.controller, args.seed,
                             "realtime" if args.realtime else "lockstep", args.speed, args.scenario, plant=args.plant,
                             fc_args=options)

@@ -13,6 +13,7 @@ bad_setpoint, and per link sent / send_errors.
 
 from __future__ import annotations
 
+import math
 import select
 import struct
 import sys
@@ -32,9 +33,10 @@ from firmware_py.mavlink.link import Address, Link, LinkConfig, mavlink
 from firmware_py.mavlink.mission import MissionProtocol
 from firmware_py.mavlink.mission_items import MissionItem
 from firmware_py.mavlink.offboard import SetpointError, SetpointRate, decode_attitude_target, decode_setpoint
-from firmware_py.mavlink.param_protocol import handle_param_message
+from firmware_py.mavlink.param_protocol import DurableEchoes, ParamLists, handle_param_message
 from firmware_py.mavlink.params import ParamStore
 from firmware_py.mavlink.relay import EndpointBridge
+from firmware_py.mavlink.signing import KeyStore, Signing
 
 S = mavlink
 POLL_S = 0.002  # wall s: the longest wait between two rounds (heartbeat, streams, command deadlines)
@@ -52,6 +54,16 @@ CAPABILITIES = (S.MAV_PROTOCOL_CAPABILITY_MISSION_INT | S.MAV_PROTOCOL_CAPABILIT
                 | S.MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION)
 FLIGHT_SW_VERSION = (0 << 24) | (1 << 16) | (0 << 8) | 255  # 0.1.0, release
 ON_REQUEST = ("ACTUATOR_OUTPUT_STATUS", "HIGHRES_IMU", "HIL_STATE_QUATERNION")
+MESSAGE_ID_MAX = 65535  # a message id fcsim can name in MESSAGE_INTERVAL (uint16)
+INTERVAL_US_MAX = 2**31 - 1  # MESSAGE_INTERVAL.interval_us is an int32
+
+
+def whole_number(value: float, low: int, high: int) -> int | None:
+    """A command parameter as an integer within low..high, or None (NaN, infinite, fractional or outside): every
+    number is checked before it is packed into a reply."""
+    if not math.isfinite(value) or value != int(value) or not low <= value <= high:
+        return None
+    return int(value)
 
 
 @dataclass(frozen=True)
@@ -59,26 +71,32 @@ class EndpointConfig:
     sysid: int
     links: tuple[LinkConfig, ...]
     home: Home
+    signing_key: bytes | None = None  # --signing-key: preset, and signing on (MAV_SIGN_CFG = 1)
 
 
 class MavlinkEndpoint:
     def __init__(self, config: EndpointConfig, bridge: EndpointBridge, params: ParamStore,
                  on_mission: Callable[[tuple[MissionItem, ...]], None],
-                 log: Callable[[str], None] = lambda m: sys.stderr.write(m + "\n")) -> None:
+                 log: Callable[[str], None] = lambda m: sys.stderr.write(m + "\n"),
+                 keys: KeyStore | None = None) -> None:
         self.config = config
         self.bridge = bridge
         self.params = params
         self.watch = bridge.watch
         self.log = log
-        self.links = [Link(c, config.sysid) for c in config.links]
+        self.keys = keys or KeyStore(None)
+        self._warned: set[str] = set()
+        self.signing = self._load_signing()
+        self.links = [Link(c, config.sysid, self.signing, link_id=i) for i, c in enumerate(config.links)]
         self.counts: Counter[str] = Counter()
         self.rates = SetpointRate()
+        self.param_lists = ParamLists(params)
+        self.param_echoes = DurableEchoes(params)
         self.intervals = {link.config.name: {n: 1.0 / hz for n, hz in telemetry.DEFAULT_RATES_HZ.items()}
                           for link in self.links}
         self._due: dict[tuple[str, str], float] = {}
         self._heartbeat_due = 0.0
         self._statustext_id = 0
-        self._warned: set[str] = set()
         self.ctx = telemetry.TelemetryContext(config.home, lambda: len(self.mission.snapshot.items))
         self.router = CommandRouter(bridge, lambda: config.home, self._ground_z, self._answer_local, self.rates.live)
         self.mission = MissionProtocol(lambda: config.home, self._send_to_peer, system_id=config.sysid,
@@ -87,12 +105,34 @@ class MavlinkEndpoint:
         self._send_state_period()
 
     # --- lifecycle --------------------------------------------------------------------------------------
+    def _load_signing(self) -> Signing:
+        """The key and newest timestamp kept beside the parameters, or the preset key (which turns signing on)."""
+        key, stamp, warnings = self.keys.load()
+        for text in warnings:
+            self.log(text)
+        signing = Signing(key, timestamp=stamp)
+        if self.config.signing_key is not None:
+            signing.set_key(self.config.signing_key)
+            self.params.set("MAV_SIGN_CFG", 1)
+            self._save_keys(signing)
+        return signing
+
+    def _save_keys(self, signing: Signing | None = None, force: bool = True) -> None:
+        try:
+            self.keys.save(signing or self.signing, force=force)
+        except OSError as exc:
+            self._warn_once("signing file", f"Signing key not saved ({exc.strerror})")
+
     def close(self) -> None:
+        self._save_keys()
         for link in self.links:
             link.close()
 
-    def stats(self) -> dict[str, int]:
-        out = dict(self.counts)
+    def stats(self) -> dict[str, float]:
+        out: dict[str, float] = dict(self.counts)
+        out["param_list_restarts"] = self.param_lists.restarted
+        if self.param_echoes.latencies_s:  # from PARAM_SET to its echo, the value on disk
+            out["param_echo_ms_max"] = round(max(self.param_echoes.latencies_s) * 1e3, 2)
         for link in self.links:
             for k, v in link.counts.items():
                 out[f"{link.config.name}_{k}"] = v
@@ -122,11 +162,15 @@ class MavlinkEndpoint:
     def poll(self) -> None:
         """One round: what the flight controller sent, every datagram waiting, answers, telemetry due."""
         self.bridge.pump()
+        self.signing.enabled = int(self.params.get("MAV_SIGN_CFG")) == 1
         for link in self.links:
             for msg, addr in link.receive():
-                self._dispatch(msg, link, addr)
+                self._handle(msg, link, addr)
         self.router.flush()
+        self.param_lists.tick()
+        self.param_echoes.tick()
         self.mission.tick()
+        self._save_keys(force=False)  # the newest timestamp, every signing.PERSIST_EVERY_S
         self._send_statustexts()
         state = self.bridge.state
         now = time.monotonic()
@@ -139,6 +183,22 @@ class MavlinkEndpoint:
         self.bridge.flush()
 
     # --- incoming -------------------------------------------------------------------------------------------
+    def _handle(self, msg: mavlink.MAVLink_message, link: Link, addr: Address) -> None:
+        """Dispatch one message in isolation: an exception in its handler costs that message alone (counted in
+        internal_errors, the first few logged) and a command is answered FAILED, never left unanswered."""
+        try:
+            self._dispatch(msg, link, addr)
+        except (KeyboardInterrupt, ConnectionError):
+            raise
+        except Exception as exc:
+            self.counts["internal_errors"] += 1
+            if self.counts["internal_errors"] <= 5:
+                self.log(f"internal error handling {msg.get_type()} (answered FAILED where it asks for an "
+                         f"answer): {exc!r}")
+            if msg.get_type() in ("COMMAND_LONG", "COMMAND_INT"):
+                link.send(S.MAVLink_command_ack_message(msg.command, S.MAV_RESULT_FAILED, 0, 0,
+                                                        msg.get_srcSystem(), msg.get_srcComponent()), addr)
+
     def _dispatch(self, msg: mavlink.MAVLink_message, link: Link, addr: Address) -> None:
         kind = msg.get_type()
         target = getattr(msg, "target_system", 0)
@@ -152,7 +212,8 @@ class MavlinkEndpoint:
             if msg.target_component in (0, 1):
                 self.router.handle(msg, link, addr)
         elif kind.startswith("PARAM_"):
-            if not handle_param_message(msg, self.params, lambda m: link.send(m, addr), self._warn):
+            if not handle_param_message(msg, self.params, lambda m: link.send(m, addr), self._warn, self.param_lists,
+                                        (link.config.name, addr), self.param_echoes):
                 self.counts["ignored"] += 1
         elif kind.startswith("MISSION_"):
             if not self.mission.handle(msg, (link, addr)):
@@ -168,6 +229,8 @@ class MavlinkEndpoint:
                 link.send(S.MAVLink_timesync_message(time.monotonic_ns(), msg.ts1), addr)
         elif kind == "FILE_TRANSFER_PROTOCOL":
             self._ftp_nak(msg, link, addr)
+        elif kind == "SETUP_SIGNING":
+            self._setup_signing(msg)
         else:
             self.counts["ignored"] += 1
 
@@ -193,6 +256,22 @@ class MavlinkEndpoint:
         self.rates.mark()
         self.watch.last_setpoint_wall_s = time.monotonic()
         self.bridge.post(request)
+
+    def _setup_signing(self, msg: mavlink.MAVLink_message) -> None:
+        """A new key (all zeros: no key). Unsigned only while no key is set (trust on first use), afterwards only
+        signed with the current key (a signed frame got here only if its signature was checked)."""
+        if msg.target_system != self.config.sysid:
+            self.counts["other_system"] += 1
+            return
+        if self.signing.key is not None and not msg._signed:
+            self.counts["setup_signing_refused"] += 1
+            self._warn("Signing setup refused: not signed with the current key")
+            return
+        key = bytes(msg.secret_key)
+        self.signing.set_key(key if any(key) else None, msg.initial_timestamp)
+        self.counts["setup_signing"] += 1
+        self._save_keys()
+        self.bridge.events.put((S.MAV_SEVERITY_NOTICE, "Signing key set" if any(key) else "Signing key removed"))
 
     def _ftp_nak(self, msg: mavlink.MAVLink_message, link: Link, addr: Address) -> None:
         """No MAVLink FTP here: NAK every request, so clients fall back to the parameter protocol."""
@@ -228,12 +307,15 @@ class MavlinkEndpoint:
             self._send_state_period()
             return S.MAV_RESULT_ACCEPTED, ""
         if c == S.MAV_CMD_GET_MESSAGE_INTERVAL:
-            name = telemetry.NAMES_BY_ID.get(int(p[0])) if np.isfinite(p[0]) else None
+            msg_id = whole_number(p[0], 0, MESSAGE_ID_MAX)  # MESSAGE_INTERVAL.message_id is a uint16
+            if msg_id is None:
+                return S.MAV_RESULT_DENIED, ""
+            name = telemetry.NAMES_BY_ID.get(msg_id)
             interval = self.intervals[link.config.name].get(name) if name else None
-            us = -1 if interval is None else int(interval * 1e6)
-            if int(p[0]) == S.MAVLINK_MSG_ID_HEARTBEAT:
+            us = -1 if interval is None else min(int(interval * 1e6), INTERVAL_US_MAX)
+            if msg_id == S.MAVLINK_MSG_ID_HEARTBEAT:
                 us = int(HEARTBEAT_PERIOD_S * 1e6)
-            link.send(S.MAVLink_message_interval_message(int(p[0]) if np.isfinite(p[0]) else 0, us), addr)
+            link.send(S.MAVLink_message_interval_message(msg_id, us), addr)
             return S.MAV_RESULT_ACCEPTED, ""
         if c in (S.MAV_CMD_REQUEST_MESSAGE, S.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, S.MAV_CMD_GET_HOME_POSITION):
             msg_id = {S.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: S.MAVLINK_MSG_ID_AUTOPILOT_VERSION,

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from enum import IntEnum
 from pathlib import Path
 
-from firmware_py.mavlink.param_file import WriteBehind, move_aside, read_values, write_values
+from firmware_py.mavlink.param_file import WriteBehind, move_aside, read_values, remove_stale_temporaries, write_values
 
 Value = int | float
 NAME_MAX = 16  # PARAM_VALUE.param_id is char[16]; pymavlink does the NUL padding
@@ -130,6 +130,10 @@ PARAMETERS: tuple[ParamSpec, ...] = (
               ((0, "position, i.e. hold"), (3, "return"), (4, "land"), (5, "hold"), (6, "terminate"))),
     ParamSpec("MAV_SYS_ID", _I, 1, 1, 250, "", "MAVLink system id (read-only in fcsim: it is 1 + instance, from "
               "the command line).", read_only=True),
+    ParamSpec("MAV_SIGN_CFG", _I, 0, 0, 1, "", "MAVLink 2 signing (docs/security.md). 0: off (frames that are "
+              "signed are still checked); 1: on, only frames signed with the vehicle's key are accepted (PX4's 1 "
+              "exempts USB, which fcsim does not have; PX4's 2 is fcsim's 1). fcsim sitl --signing-key sets it to 1.",
+              ((0, "off"), (1, "on"))),
 )
 _INDEX = {spec.name: i for i, spec in enumerate(PARAMETERS)}
 
@@ -196,6 +200,7 @@ class ParamStore:
             self._values = list(self._defaults)
             if self.path is None:
                 return []
+            remove_stale_temporaries(self.path)  # a save killed midway; the file itself is whole (os.replace)
             raw_values, warnings = read_values(self.path)
             for name, value in raw_values.items():
                 spec = PARAMETERS[_INDEX[name]] if name in _INDEX else None
@@ -230,9 +235,17 @@ class ParamStore:
         assert self.path is not None
         changed = {s.name: v for s, v in zip(PARAMETERS, values, strict=True) if not s.read_only and v != s.default}
         if self._writer is not None:
-            self._writer.submit(changed)
+            self.last_generation = self._writer.submit(changed)
         else:
             write_values(self.path, changed)
+
+    # The write-behind generation of the newest set() (0: nothing pending); durable(g) once it is on disk.
+    last_generation = 0
+
+    def durable(self, generation: int) -> bool:
+        """Whether the values of write-behind generation `generation` are on disk (or their write failed and was
+        reported): a PARAM_SET is echoed only then."""
+        return self._writer is None or self._writer.saved >= generation
 
     def get(self, name: str) -> Value:
         """Current value of ``name`` (in its unit)."""
