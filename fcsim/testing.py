@@ -30,6 +30,7 @@ from firmware_py.numerics import pin_blas_kernels
 pin_blas_kernels()  # a test's flights are then the same on every machine
 
 import contextlib
+import fcntl
 import os
 import signal
 import socket
@@ -41,12 +42,13 @@ import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import IO
 
 from fcsim.sitl.launcher import _die_with_parent
 from firmware_py.mavlink.ports import API_LOCAL_BASE, API_REMOTE_BASE, GCS_LOCAL_BASE
 from firmware_py.transport import zenoh_port
 
-_claimed: set[int] = set()
+_claimed: dict[int, IO[str]] = {}  # instance number -> its claim file, locked while the number is handed out
 _lock = threading.Lock()
 
 
@@ -63,28 +65,51 @@ def _port_free(port: int, kind: int) -> bool:
 LAST_INSTANCE = 39
 
 
+def _claims_directory() -> Path:
+    """Where claims are held: one per user and network namespace (a run in a namespace of its own has its own
+    loopback ports, so it needs no claim of another's)."""
+    try:
+        namespace = os.readlink("/proc/self/ns/net").strip("net:[]")
+    except OSError:
+        namespace = "host"
+    directory = Path(tempfile.gettempdir()) / f"fcsim-test-instances-{os.getuid()}-{namespace}"
+    directory.mkdir(mode=0o700, exist_ok=True)
+    return directory
+
+
 def free_instance(start: int | None = None) -> int:
-    """The first instance number >= start (<= LAST_INSTANCE) whose ports are all free (and not handed out in this
-    process)."""
+    """The first instance number >= start (<= LAST_INSTANCE) whose ports are all free and that no process handed
+    out (a claim file locked until release_instance, or until this process ends: pytest-xdist workers and
+    concurrent test runs never get the same number)."""
     n = int(os.environ.get("FCSIM_TEST_INSTANCE_BASE", "11")) if start is None else start
+    directory = _claims_directory()
     with _lock:
         while True:
             if n > LAST_INSTANCE:
                 raise RuntimeError(f"no free fcsim instance number up to {LAST_INSTANCE} (ports in use)")
-            tcp = (zenoh_port(n, "physics"), zenoh_port(n, "fc"))
-            udp = (GCS_LOCAL_BASE + n, API_LOCAL_BASE + n, API_REMOTE_BASE + n)
-            ports_free = (all(_port_free(p, socket.SOCK_STREAM) for p in tcp)
-                          and all(_port_free(p, socket.SOCK_DGRAM) for p in udp))
-            if n not in _claimed and ports_free:
-                _claimed.add(n)
-                return n
+            if n not in _claimed:
+                claim = open(directory / f"instance-{n}.lock", "w")  # noqa: SIM115 (held while claimed)
+                try:
+                    fcntl.flock(claim, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                except OSError:
+                    claim.close()
+                else:
+                    tcp = (zenoh_port(n, "physics"), zenoh_port(n, "fc"))
+                    udp = (GCS_LOCAL_BASE + n, API_LOCAL_BASE + n, API_REMOTE_BASE + n)
+                    if (all(_port_free(p, socket.SOCK_STREAM) for p in tcp)
+                            and all(_port_free(p, socket.SOCK_DGRAM) for p in udp)):
+                        _claimed[n] = claim
+                        return n
+                    claim.close()
             n += 1
 
 
 def release_instance(n: int) -> None:
     """Hand an instance number from free_instance back (its processes have ended)."""
     with _lock:
-        _claimed.discard(n)
+        claim = _claimed.pop(n, None)
+    if claim is not None:
+        claim.close()
 
 
 def free_udp_port() -> int:

@@ -31,7 +31,8 @@ def test_a_flood_of_mavlink_does_not_disturb_a_real_time_flight_after_a_failure(
         v.inject_failure(4)
         v.wait_time(v.time_s + 5.0)  # the recovery transient is over
         hold = v.position_ned()
-        flood = subprocess.Popen([sys.executable, "-m", "gcs_scripts.flood", "--target",
+        # the flooder stands for another host: niced, so that on two cores it does not take the loop's CPU itself
+        flood = subprocess.Popen(["nice", "-n", "19", sys.executable, "-m", "gcs_scripts.flood", "--target",
                                   f"127.0.0.1:{14580 + sitl.instance}", "--sysid", str(sitl.sysid), "--rate", "6000",
                                   "--duration", "8"], stdout=subprocess.PIPE, text=True)
         worst, samples, started = 0.0, 0, v.time_s
