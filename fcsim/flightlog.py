@@ -13,6 +13,7 @@ Columns (SI units, world frame z up unless said):
   n_x n_y n_z             flight controller's desired thrust direction seen in body axes (reduced attitude)
   nbar_x nbar_y nbar_z    the relaxed-hover equilibrium's primary axis in body axes (0,0,1 in nominal flight)
   config                  controller configuration code (firmware_py.supervisor.Configuration value)
+  lamhat1 .. lamhat4      the flight controller's estimate of each rotor's effectiveness (firmware_py.effectiveness)
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ from firmware_py.events import EventKind
 COLUMNS: tuple[str, ...] = (
     "t", "x", "y", "z", "x_ref", "y_ref", "z_ref", "vx", "vy", "vz", "qw", "qx", "qy", "qz", "p", "q", "r",
     "F1", "F2", "F3", "F4", "cmd1", "cmd2", "cmd3", "cmd4", "lam1", "lam2", "lam3", "lam4",
-    "n_x", "n_y", "n_z", "nbar_x", "nbar_y", "nbar_z", "config",
+    "n_x", "n_y", "n_z", "nbar_x", "nbar_y", "nbar_z", "config", "lamhat1", "lamhat2", "lamhat3", "lamhat4",
 )
 INDEX = {name: i for i, name in enumerate(COLUMNS)}
 
@@ -39,7 +40,7 @@ class WorldEvent(Enum):
     """Events of the simulated world (the physics side of a flight), beside the flight controller's EventKind."""
 
     FAILURE_INJECTED = "a scripted propeller failure took effect in the physics"
-    FAULT = "a fault command (e.g. from MAVLink) changed a rotor's effectiveness in the physics"
+    FAULT = "a fault command (e.g. from MAVLink) gave a rotor a fault in the physics, or cleared it"
     OUTCOME = "the run reached an outcome (a crash, a loss) and the simulation goes on"
 
 

@@ -22,6 +22,7 @@ from firmware_py.control.reduced_attitude import ControllerLibrary
 from firmware_py.events import Event
 from firmware_py.flight_controller import ControllerSettings, FlightController
 from firmware_py.frames import ActuatorFrame
+from firmware_py.motor_faults import MotorFailure
 from firmware_py.script import CommandScript
 
 
@@ -86,9 +87,11 @@ class ScenarioWorld:
         while self._pending and self._pending[0].time_s <= t + 1e-9:
             action = self._pending.pop(0)
             if isinstance(action, Failure):
+                fault = action.fault
                 for r in action.rotors:
-                    self.sim.set_effectiveness(r, 0.0)
-                self.log.add_event(t, f"failure injected: rotor(s) {', '.join(map(str, action.rotors))}",
+                    self.sim.set_fault(r, fault)
+                what = "" if fault.kind is MotorFailure.OFF else f" {fault.describe()}"  # OFF: as ever
+                self.log.add_event(t, f"failure injected: rotor(s) {', '.join(map(str, action.rotors))}{what}",
                                    WorldEvent.FAILURE_INJECTED, frozenset(action.rotors))
             elif isinstance(action, Goto):
                 self.reference = np.array(action.position, dtype=float)
@@ -107,7 +110,7 @@ class ScenarioWorld:
         if self.record:
             sim = self.sim
             _fill_row(self.log.next_row(), t, sim.state, self.reference, sim.effectiveness, sim.airframe.thrust_scale,
-                      act.thrust_cmd_n, act.n_body, act.n_bar, act.configuration)
+                      act.thrust_cmd_n, act.n_body, act.n_bar, act.configuration, act.effectiveness)
         self._flown = self._flown or act.flying
         verdict = _verdict(self.sim, act, self.scenario, self._flown)
         if verdict is RunOutcome.LANDED:
@@ -186,10 +189,12 @@ def run_scenario(
 
 @njit(cache=True)
 def _fill_row(row: np.ndarray, t: float, state: np.ndarray, ref: np.ndarray, lam: np.ndarray, thrust_scale: float,
-              cmd: np.ndarray, n_body: np.ndarray, n_bar: np.ndarray, configuration: int) -> None:
+              cmd: np.ndarray, n_body: np.ndarray, n_bar: np.ndarray, configuration: int,
+              lam_hat: np.ndarray) -> None:
     """Write one flight-log row (fcsim.flightlog.COLUMNS) in place: time t (s), the simulator state (layout of
     fcsim.physics.dynamics), the position reference ref (m, world), propeller effectiveness lam, the airframe's
-    thrust scale, and the actuator frame's thrust commands cmd (N), n_body, n_bar (body) and configuration code."""
+    thrust scale, and the actuator frame's thrust commands cmd (N), n_body, n_bar (body), configuration code and
+    estimated effectiveness lam_hat."""
     row[0] = t
     row[1:4] = state[0:3]
     row[4:7] = ref
@@ -201,6 +206,7 @@ def _fill_row(row: np.ndarray, t: float, state: np.ndarray, ref: np.ndarray, lam
     row[29:32] = n_body
     row[32:35] = n_bar
     row[35] = configuration
+    row[36:40] = lam_hat
 
 
 @njit(cache=True)

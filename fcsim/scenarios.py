@@ -11,6 +11,7 @@ import math
 from dataclasses import asdict, dataclass, field, fields
 
 from fcsim.physics.environment import TYPICAL_NOISE, SensorNoise, Wind
+from firmware_py.motor_faults import MotorFailure, RotorFault
 from firmware_py.script import TimedCommand
 
 
@@ -21,10 +22,29 @@ class Action:
 
 @dataclass(frozen=True)
 class Failure(Action):
-    """Propellers lost (physics lambda = 0); annunciated to the supervisor at once (the paper's assumption)."""
+    """A fault of these rotors in the physics: by default the propellers lost (lambda = 0), else any motor failure
+    type (firmware_py.motor_faults: kind and its parameter, NaN = the kind's default). Only a lost propeller (OFF)
+    can be annunciated to the supervisor at once (the paper's assumption); other faults are for the flight
+    controller to find."""
 
     rotors: tuple[int, ...] = ()
     annunciated: bool = True
+    kind: MotorFailure = MotorFailure.OFF
+    value: float = math.nan
+
+    def __post_init__(self) -> None:  # the parameter resolved (NaN: the default), so equal failures compare equal
+        fault = RotorFault(MotorFailure(self.kind), self.value)
+        object.__setattr__(self, "kind", fault.kind)
+        object.__setattr__(self, "value", fault.value)
+
+    @property
+    def fault(self) -> RotorFault:
+        return RotorFault(self.kind, self.value)
+
+    @property
+    def announced(self) -> bool:
+        """Whether the supervisor is told at once (annunciated, and a lost propeller)."""
+        return self.annunciated and self.kind is MotorFailure.OFF
 
 
 @dataclass(frozen=True)
@@ -139,7 +159,7 @@ def controller_commands(scenario: Scenario) -> list[TimedCommand]:
     if scenario.start_position is not None:
         commands.append(TimedCommand(-math.inf, "start_in_flight", tuple(scenario.start_position)))
     for a in scenario.actions:
-        if isinstance(a, Failure) and a.annunciated:
+        if isinstance(a, Failure) and a.announced:
             commands.append(TimedCommand(a.time_s, "report_failure", tuple(float(r) for r in a.rotors)))
         elif isinstance(a, Goto):
             commands.append(TimedCommand(a.time_s, "goto", tuple(a.position)))

@@ -42,6 +42,7 @@ class EventKind(Enum):
     COMMAND_REFUSED = (Severity.WARNING, 11)  # a scripted command the current state does not allow
     PHYSICS_LOST = (Severity.CRITICAL, 12)  # SITL: no sensor frame from the physics process for a while
     PHYSICS_BACK = (Severity.INFO, 13)  # SITL: sensor frames flow again
+    ROTOR_DEGRADED = (Severity.WARNING, 14)  # `rotors` give less thrust than commanded: four rotors re-allocated
 
     # Members are singletons: hash by identity, in C (Enum's own __hash__ is Python code).
     __hash__ = object.__hash__

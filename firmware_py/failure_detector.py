@@ -1,13 +1,26 @@
 """Rotor-failure detection from the IMU: the wrench the rotors should be producing vs the one the vehicle shows.
 
-Each tick the detector predicts every rotor's thrust from the commands (the same first-order motor lag the
-airframe states), and measures the wrench actually acting on the body from the gyro (angular acceleration,
+Each tick the detector takes every rotor's thrust from the ESC telemetry (SensorFrame.rotor_speed_rad_s: F = k_T
+Omega^2, the mean of this tick's and the last tick's, over which the gyro's change is taken): what the motor really
+does, however it follows its command (slow, delayed, stuck, cut out or random), so a motor fault is never mistaken
+for a lost propeller; a motor whose telemetry thrust stays below CUT_FRACTION of what its commands ask for (through
+the airframe's motor lag) over the window has cut out (an intermittent motor, a loose connector) and is reported
+lost too, to be stopped. It measures the wrench actually acting on the body from the gyro (angular acceleration,
 with the rigid-body and propeller-gyroscopic terms and yaw drag added back) and the accelerometer (thrust
 along body z). Both are 4-vectors (roll, pitch, yaw torque in N m, thrust in N); the four-rotor mixing matrix
 D maps rotor thrusts onto them, so the thrust each rotor is missing is dF = D^-1 (W_predicted - W_measured).
-A rotor whose low-passed missing thrust exceeds LOST_FRACTION of its predicted thrust for CONFIRM_S is
-reported lost. Only while flying and off the ground (contact forces are not modelled); rotors known lost are
-left out of the prediction. Body frame FLU, SI units.
+A rotor is reported lost when, summed over the last WINDOW_S, its missing thrust exceeds LOST_FRACTION of its
+predicted thrust (and that prediction is at least MIN_THRUST_N_FRACTION of thrust_max on average), beyond what every
+judged rotor misses alike (their median: a mass or thrust-coefficient error shows on all four) and beyond what an
+INERTIA_ERROR of the rigid body's torque could put there (an aggressive manoeuvre with a wrong inertia). A sum, not a
+low-passed value: the residual's noise is mostly the gyro's, differentiated, and cancels in a sum (a window's
+noise is that of its two ends), so a rotor commanded little is judged as surely as one commanded much. Only while
+flying and off the ground (contact forces are not modelled); rotors known lost are left out of the prediction.
+Body frame FLU, SI units.
+
+The same residual feeds the effectiveness estimator (firmware_py.effectiveness): the thrust each rotor is
+producing, F_pred - dF, measured every judged tick. LOST_FRACTION is high enough that a partial loss the vehicle can
+still fly on four rotors (lambda >= 0.4) never trips this fast path: the estimator and rotor_health judge those.
 """
 
 from __future__ import annotations
@@ -18,17 +31,20 @@ import numpy as np
 from numba import njit
 
 from firmware_py.airframe import Airframe
+from firmware_py.effectiveness import EffectivenessEstimator, inertia_uncertainty
 
-LOST_FRACTION = 0.5  # missing thrust / predicted thrust above which a rotor counts as failing
-MIN_THRUST_N_FRACTION = 0.15  # of thrust_max: a rotor must be commanded this much to be judged
-FILTER_TIME_S = 0.008  # low-pass time constant of the missing-thrust estimate
-CONFIRM_S = 0.02  # how long the evidence must hold
+LOST_FRACTION = 0.75  # missing thrust / predicted thrust, over the window, above which a rotor is lost
+CUT_FRACTION = 0.2  # ESC thrust / commanded thrust, over the window, below which a motor has cut out
+INERTIA_ERROR = 0.15  # relative inertia error the lost-propeller test allows for (measured: enough for +-20 %)
+MIN_THRUST_N_FRACTION = 0.08  # of thrust_max: a rotor must be commanded this much on average to be judged
+WINDOW_S = 0.016  # the window the sums run over
 
 
 @njit(cache=True)
-def _missing_thrust(rate, prev_rate, specific_force, f_pred, alive, J, D, D_inv, k, out):
-    """dF (N per rotor) into `out`: D^-1 (predicted wrench - measured wrench). k: the airframe constants
-    (tick s, propeller inertia kg m^2, thrust coefficient N s^2, yaw drag N m s, mass kg)."""
+def _missing_thrust(rate, prev_rate, specific_force, f_pred, alive, J, D, D_inv, k, out, rigid):
+    """dF (N per rotor) into `out`: D^-1 (predicted wrench - measured wrench); into `rigid` (N m, body) the rigid
+    body's part of the measured torque, J alpha + w x J w (what an inertia error would scale). k: the airframe
+    constants (tick s, propeller inertia kg m^2, thrust coefficient N s^2, yaw drag N m s, mass kg)."""
     dt, ipzz, kt, gamma, mass = k[0], k[1], k[2], k[3], k[4]
     alpha = (rate - prev_rate) / dt
     w = 0.5 * (rate + prev_rate)
@@ -38,6 +54,7 @@ def _missing_thrust(rate, prev_rate, specific_force, f_pred, alive, J, D, D_inv,
             s = -1.0 if i % 2 == 0 else 1.0
             omega_sum += s * math.sqrt(max(f_pred[i], 0.0) / kt)
     h = J @ w
+    rigid[:] = J @ alpha + np.cross(w, h)
     h[2] += ipzz * omega_sum
     gyro = np.cross(w, h)
     torque = J @ alpha + gyro
@@ -53,36 +70,92 @@ def _missing_thrust(rate, prev_rate, specific_force, f_pred, alive, J, D, D_inv,
 
 
 @njit(cache=True)
-def _judge(missing, evidence_s, raw, f_pred, alive, blend, floor, dt):
-    """Low-pass the missing thrust `raw` into `missing` and count how long each rotor has looked lost
-    (`evidence_s`, s), both in place. Returns a bit mask of the rotors confirmed lost (bit i: rotor i + 1)."""
+def _alive_median(values, alive):
+    """The median of values over the rotors alive (0 if none)."""
+    picked = np.empty(4)
+    count = 0
+    for i in range(4):
+        if alive[i]:
+            picked[count] = values[i]
+            count += 1
+    return np.median(picked[:count]) if count > 0 else 0.0
+
+
+@njit(cache=True)
+def _judge(ring, cursor, raw, f_pred, f_cmd, rigid, alive, D_inv, floor):
+    """Put this tick's missing thrust `raw`, thrust `f_pred` (ESC telemetry) and commanded thrust `f_cmd` (N) into
+    the ring of the last ticks (ring[0]: missing, ring[1]: thrust, ring[2]: commanded, ring[3, :, 0:3]: the rigid
+    body's torque `rigid`, N m; cursor[0]: the slot to write,
+    cursor[1]: ticks written, at most the ring's length). Returns a bit mask of the rotors whose window says lost
+    (bit i: rotor i + 1): a propeller lost (bits 0-3) or a motor cut out (bits 4-7)."""
+    n = ring.shape[1]
+    slot = cursor[0]
     found = 0
     for i in range(4):
-        missing[i] += blend * (raw[i] - missing[i])
-        failing = alive[i] and f_pred[i] > floor and missing[i] > LOST_FRACTION * f_pred[i]
-        evidence_s[i] = evidence_s[i] + dt if failing else 0.0
-        if evidence_s[i] >= CONFIRM_S - 1e-9:
+        ring[0, slot, i] = raw[i] if alive[i] else 0.0
+        ring[1, slot, i] = f_pred[i] if alive[i] else 0.0
+        ring[2, slot, i] = f_cmd[i] if alive[i] else 0.0
+        ring[3, slot, i] = rigid[i] if i < 3 else 0.0
+    cursor[0] = (slot + 1) % n
+    cursor[1] = min(cursor[1] + 1, n)
+    if cursor[1] < n:
+        return 0
+    missing = np.zeros(4)
+    predicted = np.zeros(4)
+    commanded = np.zeros(4)
+    rigid_sum = np.zeros(3)
+    for i in range(4):
+        for j in range(n):
+            missing[i] += ring[0, j, i]
+            predicted[i] += ring[1, j, i]
+            commanded[i] += ring[2, j, i]
+            if i < 3:
+                rigid_sum[i] += ring[3, j, i]
+        if alive[i] and commanded[i] > n * floor and predicted[i] < CUT_FRACTION * commanded[i]:
+            found |= 1 << (i + 4)
+    # The thrust all rotors seem to miss alike (a mass or thrust-coefficient error, D^-1's thrust column spreads it
+    # evenly) is no rotor's: judge each rotor's missing thrust above the median of the judged rotors'.
+    uncertain = np.zeros(4)
+    inertia_uncertainty(rigid_sum, D_inv, INERTIA_ERROR, uncertain)
+    judged = np.zeros(4, dtype=np.bool_)
+    for i in range(4):
+        judged[i] = alive[i] and predicted[i] > n * floor
+    common = _alive_median(missing, judged)
+    for i in range(4):
+        if judged[i] and missing[i] - common > LOST_FRACTION * predicted[i] + uncertain[i]:
             found |= 1 << i
     return found
 
 
 @njit(cache=True)
-def _follow_command(f_pred, thrust_cmd_n, lo, hi, lag):
-    """Predicted thrusts (N, in place) after one tick of motor lag toward the command, as ESCs apply it:
-    within [lo, hi], and 0 for a rotor commanded to stop."""
+def _follow_command(f_cmd, thrust_cmd_n, lo, hi, lag):
+    """The thrusts the commands ask for (N, in place) after one tick of the airframe's motor lag, as ESCs apply a
+    command: within [lo, hi], and 0 for a rotor commanded to stop."""
     for i in range(4):
         c = thrust_cmd_n[i]
         cmd = min(max(c, lo), hi) if c > 0.0 else 0.0
-        f_pred[i] = lag * f_pred[i] + (1.0 - lag) * cmd
+        f_cmd[i] = lag * f_cmd[i] + (1.0 - lag) * cmd
 
 
 @njit(cache=True)
-def _residual_step(rate, prev_rate, specific_force, f_pred, alive, J, D, D_inv, k, raw, missing, evidence_s, blend,
-                   floor):
-    """One judged tick: the missing thrust (_missing_thrust), its evidence (_judge), then `prev_rate` takes this
-    tick's gyro. Returns _judge's bit mask."""
-    _missing_thrust(rate, prev_rate, specific_force, f_pred, alive, J, D, D_inv, k, raw)
-    found = _judge(missing, evidence_s, raw, f_pred, alive, blend, floor, k[0])
+def _rotor_thrust(f_pred, speeds, prev_speeds, kt):
+    """Each rotor's thrust over the last tick (N, in place) from the ESC speeds (rad/s) at its two ends; then
+    prev_speeds takes this tick's."""
+    for i in range(4):
+        f_pred[i] = 0.5 * kt * (speeds[i] * speeds[i] + prev_speeds[i] * prev_speeds[i])
+        prev_speeds[i] = speeds[i]
+
+
+@njit(cache=True)
+def _residual_step(rate, prev_rate, specific_force, f_pred, f_cmd, alive, J, D, D_inv, k, raw, rigid, measured,
+                   ring, cursor, floor):
+    """One judged tick: the missing thrust and its uncertainty (_missing_thrust), the window (_judge), the thrust
+    each rotor produced (`measured`: its thrust less what it misses), then `prev_rate` takes this tick's gyro.
+    Returns _judge's bit mask."""
+    _missing_thrust(rate, prev_rate, specific_force, f_pred, alive, J, D, D_inv, k, raw, rigid)
+    found = _judge(ring, cursor, raw, f_pred, f_cmd, rigid, alive, D_inv, floor)
+    for i in range(4):
+        measured[i] = f_pred[i] - raw[i]
     prev_rate[:] = rate
     return found
 
@@ -100,19 +173,25 @@ class FailureDetector:
         self.J = np.ascontiguousarray(a.inertia_kg_m2, dtype=float)
         self.a = a
         self.dt = dt
+        self.f_pred = np.zeros(4)  # each rotor's thrust over the last tick, from the ESC telemetry, N
+        self.f_cmd = np.zeros(4)  # the thrust the commands ask for, through the airframe's motor lag, N
         self.lag = math.exp(-dt / a.motor_time_constant_s)
-        self.f_pred = np.zeros(4)
-        self.missing = np.zeros(4)  # low-passed dF, N
-        self._raw = np.zeros(4)
+        self._prev_speeds = np.zeros(4)  # the ESC speeds of the last tick, rad/s
+        self._raw = np.zeros(4)  # this tick's dF, N
+        self._rigid = np.zeros(3)  # this tick's rigid-body torque J alpha + w x J w, N m, body
         self._prev_rate = np.zeros(3)  # the previous tick's gyro, rad/s (valid when _have_prev)
         self._have_prev = False
-        self._evidence_s = np.zeros(4)
-        self._blend = dt / (FILTER_TIME_S + dt)
+        self._ring = np.zeros((4, max(1, int(round(WINDOW_S / dt))), 4))  # the window's dF and F_pred, N
+        self._cursor = np.zeros(2, dtype=np.int64)  # next slot, ticks in the window
         self._constants = np.array([dt, a.propeller_inertia_zz_kg_m2, a.thrust_coefficient_n_s2, a.yaw_drag_n_m_s,
                                     a.mass_kg])
         self._floor_n = MIN_THRUST_N_FRACTION * a.thrust_max_n
         self._known_lost: frozenset[int] = frozenset()
         self._alive = np.ones(4, dtype=bool)
+        self.estimator = EffectivenessEstimator(dt, self.D_inv)
+        self._measured = np.zeros(4)  # the thrust each rotor produced in the last judged tick, N
+        self.judged = False  # whether the last update moved the effectiveness estimates
+        self.cut_out: frozenset[int] = frozenset()  # of the rotors the last update found lost: motors cut out
 
     def _alive_mask(self, known_lost: frozenset[int]) -> np.ndarray:
         """Rotors still believed to carry a propeller, as the residual wants them (rebuilt only on a change)."""
@@ -121,28 +200,48 @@ class FailureDetector:
             self._alive = np.array([(i + 1) not in known_lost for i in range(4)])
         return self._alive
 
-    def reset(self) -> None:
-        self._have_prev = False
-        self.missing[:] = 0.0
-        self._evidence_s[:] = 0.0
+    @property
+    def alive(self) -> np.ndarray:
+        """Rotors (bool, index 0 = rotor 1) the last update counted as carrying a propeller."""
+        return self._alive
 
-    def update(self, rate: np.ndarray, specific_force: np.ndarray, known_lost: frozenset[int],
-               judging: bool) -> frozenset[int]:
-        """After a tick's sensor frame, before its command: rotors (1-based) newly found lost."""
+    def reset(self) -> None:
+        """Forget the evidence (on the ground, or repaired); the effectiveness estimates are kept until
+        `repaired`."""
+        self._have_prev = False
+        self._cursor[:] = 0
+
+    def update(self, rate: np.ndarray, specific_force: np.ndarray, rotor_speed: np.ndarray,
+               known_lost: frozenset[int], judging: bool) -> frozenset[int]:
+        """After a tick's sensor frame (gyro rad/s, accelerometer m/s^2, ESC speeds rad/s): rotors (1-based)
+        newly found lost."""
         found = 0
+        self.judged = False
+        _rotor_thrust(self.f_pred, rotor_speed, self._prev_speeds, self.a.thrust_coefficient_n_s2)
         if judging and self._have_prev:
-            found = _residual_step(rate, self._prev_rate, specific_force, self.f_pred, self._alive_mask(known_lost),
-                                   self.J, self.D, self.D_inv, self._constants, self._raw, self.missing,
-                                   self._evidence_s, self._blend, self._floor_n)
+            alive = self._alive_mask(known_lost)
+            found = _residual_step(rate, self._prev_rate, specific_force, self.f_pred, self.f_cmd, alive, self.J,
+                                   self.D, self.D_inv, self._constants, self._raw, self._rigid, self._measured,
+                                   self._ring, self._cursor, self._floor_n)
+            self.judged = self.estimator.update(self.f_pred, self._measured, self._rigid, alive)
         else:
             if not judging:
-                self.missing[:] = 0.0
-                self._evidence_s[:] = 0.0
+                self._cursor[:] = 0
             self._prev_rate[:] = rate
         self._have_prev = True
-        return frozenset(i + 1 for i in range(4) if found >> i & 1) if found else _NONE_FOUND
+        if not found:
+            return _NONE_FOUND
+        self.cut_out = frozenset(i + 1 for i in range(4) if found >> (i + 4) & 1)
+        return frozenset(i + 1 for i in range(4) if (found | found >> 4) >> i & 1)
+
+    def repaired(self) -> None:
+        """Every rotor healthy again: the estimates start over."""
+        self.reset()
+        self._known_lost = frozenset()
+        self._alive = np.ones(4, dtype=bool)
+        self.estimator.reset()
 
     def command(self, thrust_cmd_n: np.ndarray) -> None:
-        """The command sent this tick: the predicted thrusts follow it through the motor lag over the next tick."""
+        """The command sent this tick: the commanded thrusts follow it through the motor lag over the next tick."""
         a = self.a
-        _follow_command(self.f_pred, thrust_cmd_n, a.thrust_min_n, a.thrust_max_n, self.lag)
+        _follow_command(self.f_cmd, thrust_cmd_n, a.thrust_min_n, a.thrust_max_n, self.lag)

@@ -33,11 +33,15 @@ from firmware_py.control.attitude import (
 from firmware_py.control.hover import HoverError
 from firmware_py.control.position import PositionController, PositionGains
 from firmware_py.control.reduced_attitude import ControllerLibrary, ReducedAttitudeController
+from firmware_py.effectiveness import WINDOW
 from firmware_py.events import Event, EventKind
 from firmware_py.failure_detector import FailureDetector
 from firmware_py.frames import ActuatorFrame, SensorFrame
 from firmware_py.navigator import NavItem
-from firmware_py.supervisor import Configuration, Phase, Supervisor
+from firmware_py.rotor_health import RotorHealth, RotorStatus, four_rotor_threshold
+from firmware_py.supervisor import Configuration, Phase, Supervisor, configuration_for
+
+UNCONTROLLABLE = Configuration.UNCONTROLLABLE
 
 
 @dataclass(frozen=True)
@@ -64,6 +68,10 @@ class ControllerSettings:
     max_failure_tilt_rad: float = math.radians(35.0)
     detect_failures: bool = True  # find rotor failures from the IMU (firmware_py.failure_detector)
     detection_min_height_m: float = 0.3  # judge only this far above the ground (contact forces look like faults)
+    # A rotor whose relative effectiveness is confidently below this is treated as lost (relaxed hover, the rotor
+    # stopped); None: where four-rotor control with yaw stops being feasible (rotor_health.four_rotor_threshold).
+    # Lower values keep a damaged rotor in use on four rotors, giving up yaw as the mixer must ("use it").
+    lost_below: float | None = None
 
 
 class FlightController:
@@ -97,6 +105,8 @@ class FlightController:
         self.n_bar = np.array([0.0, 0.0, 1.0])
         self.events: list[Event] = []  # reported since the driver last took them (it clears the list)
         self.detector = FailureDetector(airframe, self.dt) if s.detect_failures else None
+        lost_below = four_rotor_threshold(airframe) if s.lost_below is None else s.lost_below
+        self.health = RotorHealth(lost_below, self.dt * WINDOW)
         self._judged: SensorFrame | None = None  # the last answer's sensor frame, for after_answer's detector
         self._scheduled_rate: float | None = None  # the last answer's spin rate (rad/s), for its schedule
 
@@ -177,8 +187,15 @@ class FlightController:
         self.commander.offboard_attitude(self.last_position, target)
 
     def report_failure(self, rotors: set[int] | frozenset[int]) -> None:
-        """A propeller loss is known to the supervisor (annunciated, as the paper assumes)."""
-        if self.supervisor.report_failure(frozenset(rotors), self.time_s):
+        """A propeller loss is known to the supervisor (annunciated, as the paper assumes): effectiveness 0."""
+        if self.detector is not None:
+            for r in set(rotors) - self.supervisor.failed:
+                self.detector.estimator.settle(r, 0.0)
+        self._lose(frozenset(rotors))
+
+    def _lose(self, rotors: frozenset[int]) -> None:
+        """Rotors the supervisor counts lost from now on (it reconfigures if that changes the configuration)."""
+        if self.supervisor.report_failure(rotors, self.time_s):
             self._reconfigure()
 
     def clear_failures(self, rotors: set[int]) -> None:
@@ -189,9 +206,19 @@ class FlightController:
             self.reduced = None
             self.position.set_gains(self.settings.nominal_position)
             self.n_bar = np.array([0.0, 0.0, 1.0])
+            self.health.reset()
             if self.detector is not None:
-                self.detector.reset()
+                self.detector.repaired()
         self._drain_messages()
+
+    @property
+    def effectiveness_estimate(self) -> np.ndarray:
+        """lambda_hat of rotors 1-4 (firmware_py.effectiveness; without a detector 1, and 0 for a rotor known lost).
+        A rotor announced lost has 0; one found lost keeps the estimate it was found with (0 for a propeller found
+        lost before the estimator reported it degraded)."""
+        if self.detector is None:
+            return np.array([0.0 if (i + 1) in self.supervisor.failed else 1.0 for i in range(ROTOR_COUNT)])
+        return self.detector.estimator.lam
 
     @property
     def configuration(self) -> Configuration:
@@ -253,8 +280,8 @@ class FlightController:
     def after_answer(self) -> None:
         """The last answer's follow-up, which its command does not wait for: the position loop's schedule for the
         spin rate of that tick (it sets the next tick's gains), then the failure detector's judgement of that
-        tick's IMU (a rotor found lost reconfigures the controllers from the next tick on; events go to
-        `events` as ever) and the command it predicts the rotors from."""
+        tick's IMU and ESC telemetry (a rotor found lost reconfigures the controllers from the next tick on; events go
+        to `events` as ever)."""
         if self._scheduled_rate is not None:
             self._schedule_position_loop(self._scheduled_rate)
             self._scheduled_rate = None
@@ -269,12 +296,37 @@ class FlightController:
         s, sup = self.settings, self.supervisor
         judging = (sup.configuration is not Configuration.UNCONTROLLABLE
                    and sensor.position_m[2] > self.commander.ground_z_m + s.detection_min_height_m)
-        found = self.detector.update(sensor.angular_rate_rad_s, sensor.specific_force_m_s2, sup.failed, judging)
+        det = self.detector
+        found = det.update(sensor.angular_rate_rad_s, sensor.specific_force_m_s2, sensor.rotor_speed_rad_s, sup.failed,
+                           judging)
+        # A loss that leaves no relaxed hover is never declared: it would stop the rotors, a certain crash (what looks
+        # like it, on a rotor next to a lost one, is the reduced-attitude flight's own transient).
         if found:
-            rotors = ", ".join(map(str, sorted(found)))
+            found = frozenset(r for r in found if configuration_for(sup.failed | {r}) is not UNCONTROLLABLE)
+        if found:
+            for r in sorted(found):
+                how = "motor cut out (ESC telemetry)" if r in det.cut_out else "propeller lost (IMU wrench residual)"
+                self.events.append(Event(self.time_s, EventKind.FAILURE_DETECTED,
+                                         f"failure detected: rotor {r} {how}", frozenset({r})))
+                # The fast path finds lost propellers, lambda = 0; unless the estimator has measured it already.
+                if r not in det.cut_out and self.health.status[r - 1] is not RotorStatus.DEGRADED:
+                    det.estimator.settle(r, 0.0)
+            self._lose(found)
+        if not det.judged or sup.configuration is not Configuration.NOMINAL:
+            return
+        est = det.estimator
+        degraded, lost = self.health.assess(est.lam, est.std, det.alive)
+        for r in sorted(degraded):
+            lam, std = est.estimate(r)
+            self.events.append(Event(self.time_s, EventKind.ROTOR_DEGRADED,
+                                     f"rotor {r} partial loss: effectiveness {lam:.2f} +- {std:.2f}; four rotors "
+                                     "re-allocated (yaw kept)", frozenset({r})))
+        if lost:
+            text = ", ".join(f"{r} (effectiveness {est.estimate(r)[0]:.2f})" for r in sorted(lost))
             self.events.append(Event(self.time_s, EventKind.FAILURE_DETECTED,
-                                     f"failure detected: rotor {rotors} (IMU wrench residual)", found))
-            self.report_failure(found)
+                                     f"failure detected: rotor {text}, below the {self.health.lambda_min:.2f} "
+                                     "four-rotor control needs", lost))
+            self._lose(lost)
 
     def _attitude_target_force(self, target: AttitudeTarget) -> tuple[np.ndarray, float]:
         """(force N world, heading rad) that fly an attitude target: thrust along the target's body z; its heading
@@ -297,7 +349,7 @@ class FlightController:
         total = float(force @ R[:, 2])
         total = max(total, 0.0)
         self.n_body = R.T @ direction
-        return self.mixer.mix(total, torque, rate[2])
+        return self.mixer.mix(total, torque, rate[2], self.health.allocation)
 
     def _schedule_position_loop(self, spin_rate: float) -> None:
         """Keep the position loop slower than the reduced-attitude loop at the current spin rate. The frequency
@@ -340,4 +392,5 @@ class FlightController:
     def _output(self, seq: int, thrust: np.ndarray, armed: bool) -> ActuatorFrame:
         self.last_command = thrust
         return ActuatorFrame(seq, thrust, armed, self.commander.flying, self.commander.mode.code,
-                             int(self.supervisor.configuration), self.n_body, self.n_bar)
+                             int(self.supervisor.configuration), self.n_body, self.n_bar,
+                             self.effectiveness_estimate.copy())

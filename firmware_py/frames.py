@@ -56,3 +56,5 @@ class ActuatorFrame:
     configuration: int = 0  # firmware_py.supervisor.Configuration value
     n_body: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 1.0]))  # desired thrust dir, body
     n_bar: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 1.0]))  # equilibrium axis, body
+    # lambda_hat: each rotor's estimated effectiveness (firmware_py.effectiveness), 0 for a rotor known lost
+    effectiveness: np.ndarray = field(default_factory=lambda: np.ones(4))

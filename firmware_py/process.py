@@ -45,6 +45,7 @@ from firmware_py.mavlink.link import LinkConfig, LinkError
 from firmware_py.mavlink.mission_nav import nav_items
 from firmware_py.mavlink.params import ParamStore
 from firmware_py.mavlink.relay import Channel, ControlBridge, RelayClosed
+from firmware_py.motor_faults import MotorFailure, RotorFault
 from firmware_py.script import CommandScript, ScriptError
 from firmware_py.service import FrameGate, host_steal_s, serve, settle_memory
 from firmware_py.transport import FrameInbox, Inbox, PortInUse, instance_session, key, publisher
@@ -138,8 +139,8 @@ class FlightControllerProcess:
             log(f"parameters: {text}")
             bridge.events.put((4, f"Parameters: {text}"))  # MAV_SEVERITY_WARNING
 
-        def send_fault(rotor: int, effectiveness: float, announce: bool) -> None:
-            self.put_fault(wire.encode_fault(wire.FaultCommand(rotor, effectiveness, announce)))
+        def send_fault(rotor: int, fault: RotorFault, announce: bool) -> None:
+            self.put_fault(wire.encode_fault(wire.FaultCommand(rotor, fault, announce)))
 
         self.autopilot = ap = Autopilot(self.fc, params, bridge, send_fault)
         ground_z = self.fc.commander.ground_z_m
@@ -201,7 +202,7 @@ class FlightControllerProcess:
             cmd = self.gate.decode(wire.decode_fault, payload, "fault")
             if cmd is None:
                 continue
-            if cmd.annunciated and cmd.effectiveness == 0.0:
+            if cmd.annunciated and cmd.fault.kind is MotorFailure.OFF:
                 self.fc.report_failure({cmd.rotor})
 
     def _decode(self, payload: bytes) -> SensorFrame | None:

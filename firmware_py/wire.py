@@ -5,8 +5,10 @@ seq (u64), then the body for that kind. A payload of the wrong magic, version, k
 with the reason; nothing is half-read.
 
   SENSORS   (physics -> FC)  sim time t (s) + SensorFrame arrays (SI units, world z up, body FLU)
-  ACTUATORS (FC -> physics)  sim time t of the sensor frame answered + thrust commands (N) + status
-  FAULT     (anyone -> physics, FC)  rotor (1-4), effectiveness lambda (0 lost .. 1 healthy), annunciate flag
+  ACTUATORS (FC -> physics)  sim time t of the sensor frame answered + thrust commands (N), n_body, n_bar, the
+            rotors' estimated effectiveness (4 doubles) + status
+  FAULT     (anyone -> physics, FC)  rotor (1-4), motor failure type (u8, firmware_py.motor_faults.MotorFailure:
+            OK clears), its parameter (double, NaN where the type has none), annunciate flag
   EVENT     (FC -> anyone)   a typed event (firmware_py.events.Event): sim time t (s), kind code (u8), rotor mask
             (u8, bit 0 = rotor 1), text length (u16), then the UTF-8 text (at most MAX_TEXT bytes)
   END       (physics -> FC, on the sensors key)  no body: the run is over
@@ -30,9 +32,10 @@ import numpy as np
 
 from firmware_py.events import Event, EventKind, mask_rotors, rotor_mask
 from firmware_py.frames import ActuatorFrame, SensorFrame, TruthFrame
+from firmware_py.motor_faults import PARAMETERS, MotorFailure, RotorFault
 
 MAGIC = b"FCSM"
-VERSION = 2  # 2: EVENT frames carry the event kind and its rotors
+VERSION = 3  # 2: EVENT frames carry the event kind and its rotors; 3: ACTUATORS lambda_hat, FAULT a failure type
 MAX_TEXT = 1024
 _HEADER = struct.Struct("<4sHHQ")
 
@@ -50,7 +53,7 @@ class WireError(ValueError):
     """A payload that is not a valid frame of the expected kind (the message says why)."""
 
 
-_FAULT = struct.Struct("<Bd?")  # rotor, effectiveness, annunciated
+_FAULT = struct.Struct("<BBd?")  # rotor, failure type, its parameter, annunciated
 _EVENT = struct.Struct("<dBBH")  # t, kind code, rotor mask, text length (then the text)
 _F8 = np.dtype("<f8")
 _KINDS = {int(k): k for k in Kind}
@@ -58,10 +61,11 @@ _KINDS = {int(k): k for k in Kind}
 
 @dataclass(frozen=True)
 class FaultCommand:
-    """Set a rotor's propeller effectiveness; `annunciated`: the flight controller is told at once."""
+    """Give a rotor a fault (OK: healthy again); `annunciated`: the flight controller is told at once (a lost
+    propeller only)."""
 
     rotor: int  # 1..4
-    effectiveness: float  # 0 = propeller lost, 1 = healthy
+    fault: RotorFault
     annunciated: bool = True
 
 
@@ -106,7 +110,7 @@ def encode_end(seq: int) -> bytes:
 # compared at once, and only a payload that fails the comparison goes through _body, for the reason.
 _SEQ_TIME = struct.Struct("<Qd")  # header seq, then the body's t
 _STATE_FRAME = struct.Struct("<Q21d")  # from byte 8: seq, t and the 20 readings
-_ACTUATOR_FRAME = struct.Struct("<Qd4d3d3d??BB")  # from byte 8: seq and the ACTUATORS body
+_ACTUATOR_FRAME = struct.Struct("<Qd4d3d3d4d??BB")  # from byte 8: seq and the ACTUATORS body
 _FLAGS = struct.Struct("<??BB")  # armed, flying, mode, configuration
 READINGS_SIZE = 20  # doubles of a SENSORS or TRUTH body after t
 
@@ -183,7 +187,7 @@ def decode_truth(payload: bytes) -> TruthFrame:
 
 def encode_actuators(frame: ActuatorFrame, time_s: float) -> bytes:
     return b"".join((_PREFIXES[Kind.ACTUATORS], _SEQ_TIME.pack(frame.seq, time_s), _f8_bytes(frame.thrust_cmd_n),
-                     _f8_bytes(frame.n_body), _f8_bytes(frame.n_bar),
+                     _f8_bytes(frame.n_body), _f8_bytes(frame.n_bar), _f8_bytes(frame.effectiveness),
                      _FLAGS.pack(bool(frame.armed), bool(frame.flying), frame.mode, frame.configuration)))
 
 
@@ -193,22 +197,33 @@ def decode_actuators(payload: bytes) -> tuple[ActuatorFrame, float]:
     seq, t, f1, f2, f3, f4, *_, armed, flying, mode, configuration = _ACTUATOR_FRAME.unpack_from(payload, 8)
     if not math.isfinite(f1 + f2 + f3 + f4):
         raise WireError("ACTUATORS: non-finite thrust command")
-    v = _doubles(payload, 11)
-    return ActuatorFrame(seq, v[1:5], armed, flying, mode, configuration, v[5:8], v[8:11]), t
+    v = _doubles(payload, 15)
+    return ActuatorFrame(seq, v[1:5], armed, flying, mode, configuration, v[5:8], v[8:11], v[11:15]), t
 
 
 def encode_fault(cmd: FaultCommand, seq: int = 0) -> bytes:
-    return _header(Kind.FAULT, seq) + _FAULT.pack(cmd.rotor, cmd.effectiveness, cmd.annunciated)
+    return encode_fault_fields(cmd.rotor, int(cmd.fault.kind), cmd.fault.value, cmd.annunciated, seq)
+
+
+def encode_fault_fields(rotor: int, kind: int, value: float, annunciated: bool, seq: int = 0) -> bytes:
+    """A FAULT payload from its raw fields (which decode_fault checks)."""
+    return _header(Kind.FAULT, seq) + _FAULT.pack(rotor, kind, value, annunciated)
 
 
 def decode_fault(payload: bytes) -> FaultCommand:
     _, body = _body(payload, Kind.FAULT, _FAULT.size)
-    rotor, lam, annunciated = _FAULT.unpack(body)
+    rotor, kind, value, annunciated = _FAULT.unpack(body)
     if rotor not in (1, 2, 3, 4):
         raise WireError(f"FAULT: rotor {rotor} is not 1..4")
-    if not 0.0 <= lam <= 1.0:
-        raise WireError(f"FAULT: effectiveness {lam} is not within [0, 1]")
-    return FaultCommand(rotor, lam, annunciated)
+    if kind not in iter(MotorFailure):
+        raise WireError(f"FAULT: failure type {kind} is not one of 0..{max(MotorFailure)}")
+    if kind in PARAMETERS and not math.isfinite(value):
+        raise WireError(f"FAULT: {MotorFailure(kind).label} {PARAMETERS[kind].meaning} {value} is not finite")
+    try:
+        fault = RotorFault(MotorFailure(kind), value)
+    except ValueError as exc:
+        raise WireError(f"FAULT: {exc}") from None
+    return FaultCommand(rotor, fault, annunciated)
 
 
 def encode_event(event: Event, seq: int = 0) -> bytes:

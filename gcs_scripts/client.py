@@ -356,11 +356,13 @@ class Vehicle:
                          (-1.0, M.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, 0.0, math.nan),
                          int(round(lat * 1e7)), int(round(lon * 1e7)), -down_m)
 
-    def inject_failure(self, rotor: int | Sequence[int], off: bool = True, check: bool = True) -> int:
+    def inject_failure(self, rotor: int | Sequence[int], off: bool = True, check: bool = True,
+                       failure_type: int | None = None) -> int:
         """Rotor(s) off (or back on): MAV_CMD_INJECT_FAILURE, unit motor. One rotor 1-4 (0 = all) goes in param3
         (instance, as MAVSDK sends it); several go as a bitmask in param4 (bit 0 = rotor 1) with param3 NaN.
+        failure_type: any other PX4 FAILURE_TYPE (M.FAILURE_TYPE_STUCK, ...) instead of OFF / OK.
         Returns the MAV_RESULT (raises CommandRefused unless accepted, when `check`)."""
-        kind = M.FAILURE_TYPE_OFF if off else M.FAILURE_TYPE_OK
+        kind = failure_type if failure_type is not None else M.FAILURE_TYPE_OFF if off else M.FAILURE_TYPE_OK
         rotors = [rotor] if isinstance(rotor, int) else list(rotor)
         if len(rotors) == 1:
             return self.command(M.MAV_CMD_INJECT_FAILURE, M.FAILURE_UNIT_SYSTEM_MOTOR, kind, rotors[0],

@@ -4,6 +4,8 @@
     python -m gcs_scripts.inject_failure 2 4                     # rotors 2 and 4 (one command, bitmask)
     python -m gcs_scripts.inject_failure 0 --clear               # every rotor back on
     python -m gcs_scripts.inject_failure 4 --watch 10 --hold-within 0.5
+    python -m gcs_scripts.inject_failure 3 --type wrong          # partial loss (effectiveness SIM_MOT_EFF)
+    python -m gcs_scripts.inject_failure 1 --type intermittent   # also stuck, garbage, slow, delayed
 
 Rotors are the paper's numbering 1-4 (fcsim's physics numbering); 0 = all. One rotor goes in param3 (instance,
 as MAVSDK sends it), several as a bitmask in param4. Prints the COMMAND_ACK result and the STATUSTEXTs that
@@ -44,6 +46,7 @@ from gcs_scripts.client import (
 SETTLE_S = 5.0  # --hold-within counts from this long after the injection, vehicle s
 TEXT_WINDOW_S = 2.0  # STATUSTEXTs reported after the ACK, wall s
 STATUS_NAMES = {v: k.removeprefix("MAV_STATE_") for k, v in vars(M).items() if k.startswith("MAV_STATE_")}
+FAILURE_TYPES = ("off", "stuck", "garbage", "wrong", "slow", "delayed", "intermittent")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -52,6 +55,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_connection_argument(parser)
     parser.add_argument("rotors", type=rotor_argument, nargs="+", metavar="ROTOR", help="rotor 1-4, 0 = all")
     parser.add_argument("--clear", action="store_true", help="clear the failure (FAILURE_TYPE_OK) instead")
+    parser.add_argument("--type", choices=FAILURE_TYPES, default="off",
+                        help="PX4 failure type (default off; wrong = partial loss, by SIM_MOT_EFF)")
     parser.add_argument("--watch", type=bounded_float(0.0, 3600.0), default=0.0, metavar="S",
                         help="then print position and status for S vehicle seconds")
     parser.add_argument("--hold-within", type=bounded_float(0.0, 100.0), default=None, metavar="M",
@@ -75,8 +80,9 @@ def run(args: argparse.Namespace) -> int:
         what = "clear" if args.clear else "inject"
         progress(f"{what} failure of rotor(s) {' '.join(map(str, args.rotors))} at vehicle time {t_cmd:.2f} s")
         n_texts = len(v.texts)
-        result = v.inject_failure(args.rotors[0] if len(args.rotors) == 1 else args.rotors, off=not args.clear,
-                                  check=False)
+        kind = M.FAILURE_TYPE_OK if args.clear else getattr(M, f"FAILURE_TYPE_{args.type.upper()}")
+        result = v.inject_failure(args.rotors[0] if len(args.rotors) == 1 else args.rotors, check=False,
+                                  failure_type=kind)
         name = RESULT_NAMES.get(result, str(result)).removeprefix("MAV_RESULT_")
         deadline = time.monotonic() + TEXT_WINDOW_S
         while time.monotonic() < deadline:

@@ -41,7 +41,7 @@ def test_fill_row_writes_the_named_columns_in_place() -> None:
     state = np.arange(dyn.STATE_SIZE, dtype=float)
     lam = np.array([1.0, 0.5, 0.0, 1.0])
     _fill_row(log.next_row(), 1.5, state, np.array([7.0, 8.0, 9.0]), lam, 0.5, np.array([1.0, 2.0, 3.0, 4.0]),
-              np.array([0.1, 0.2, 0.3]), np.array([0.4, 0.5, 0.6]), 2)
+              np.array([0.1, 0.2, 0.3]), np.array([0.4, 0.5, 0.6]), 2, np.array([0.9, 0.8, 0.7, 0.6]))
     assert len(log) == 1026
     row = dict(zip(COLUMNS, log.data[-1], strict=True))
     assert row["t"] == 1.5 and (row["x"], row["z"], row["y_ref"]) == (0.0, 2.0, 8.0)
@@ -50,4 +50,5 @@ def test_fill_row_writes_the_named_columns_in_place() -> None:
     assert [row[f"cmd{i}"] for i in range(1, 5)] == [1.0, 2.0, 3.0, 4.0]
     assert [row[f"lam{i}"] for i in range(1, 5)] == lam.tolist()
     assert (row["n_z"], row["nbar_x"], row["config"]) == (0.3, 0.4, 2.0)
+    assert [row[f"lamhat{i}"] for i in range(1, 5)] == [0.9, 0.8, 0.7, 0.6]
     assert not log.data[:-1, INDEX["t"]].any()

@@ -37,6 +37,7 @@ from fcsim.sitl.launcher import Instance, InstanceConfig, run_in_processes  # no
 from firmware_py import wire  # noqa: E402
 from firmware_py.events import Event, EventKind  # noqa: E402
 from firmware_py.frames import ActuatorFrame, SensorFrame  # noqa: E402
+from firmware_py.motor_faults import MotorFailure, RotorFault  # noqa: E402
 from firmware_py.transport import Inbox, key, open_session, publisher, zenoh_port  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
@@ -487,12 +488,12 @@ def _sensor_frame(seq: int = 7, position: tuple[float, float, float] = (0.0, 0.0
 
 def _actuator_frame(seq: int = 7, thrust: tuple[float, ...] = (1.0, 2.0, 3.0, 4.0)) -> ActuatorFrame:
     return ActuatorFrame(seq, np.array(thrust, dtype=float), True, True, 3, 2, np.array([0.1, 0.2, 0.97]),
-                         np.array([0.0, 0.3, 0.95]))
+                         np.array([0.0, 0.3, 0.95]), np.array([1.0, 0.5, 0.0, 0.9]))
 
 
 def _bad_variants(good: bytes, kind: wire.Kind, non_finite: bytes) -> list[tuple[bytes, str]]:
     """(payload, the reason the receiver must log) for one frame kind."""
-    other = wire.encode_fault(wire.FaultCommand(1, 0.5))
+    other = wire.encode_fault(wire.FaultCommand(1, RotorFault(MotorFailure.PARTIAL, 0.5)))
     body = len(good) - HEADER
     return [
         (b"\x00garbage", f"8 bytes is shorter than the {HEADER}-byte header"),
@@ -513,9 +514,10 @@ def test_bad_frames_are_rejected_with_a_reason_and_the_processes_keep_running(in
     bad_actuators = _bad_variants(wire.encode_actuators(_actuator_frame(), 0.014), wire.Kind.ACTUATORS,
                                   wire.encode_actuators(_actuator_frame(thrust=(1.0, math.inf, 1.0, 1.0)), 0.014))
     bad_faults = [
-        (wire.encode_fault(wire.FaultCommand(7, 0.0)), "FAULT: rotor 7 is not 1..4"),
-        (wire.encode_fault(wire.FaultCommand(2, 1.5)), "FAULT: effectiveness 1.5 is not within [0, 1]"),
-        (wire.encode_fault(wire.FaultCommand(2, math.nan)), "FAULT: effectiveness nan"),
+        (wire.encode_fault_fields(7, MotorFailure.OFF, 0.0, True), "FAULT: rotor 7 is not 1..4"),
+        (wire.encode_fault_fields(2, MotorFailure.PARTIAL, 1.5, True),
+         "FAULT: partial effectiveness must be within 0..1, got 1.5"),
+        (wire.encode_fault_fields(2, MotorFailure.PARTIAL, math.nan, True), "FAULT: partial effectiveness nan"),
     ]
     bad_events = [(wire.encode_event(Event(1.0, EventKind.MODE, "hello")) + b"!",
                    "EVENT: text length 5 does not match the 6 bytes")]
@@ -613,11 +615,13 @@ def test_wire_actuators_round_trip():
     assert t == 12.5 and back.seq == frame.seq
     assert np.array_equal(back.thrust_cmd_n, frame.thrust_cmd_n)
     assert np.array_equal(back.n_body, frame.n_body) and np.array_equal(back.n_bar, frame.n_bar)
+    assert np.array_equal(back.effectiveness, frame.effectiveness)
     assert (back.armed, back.flying, back.mode, back.configuration) == (True, True, 3, 2)
 
 
 def test_wire_fault_and_event_round_trip():
-    for cmd in (wire.FaultCommand(4, 0.0), wire.FaultCommand(1, 0.25, annunciated=False)):
+    for cmd in (wire.FaultCommand(4, RotorFault(MotorFailure.OFF)),
+                wire.FaultCommand(1, RotorFault(MotorFailure.PARTIAL, 0.25), annunciated=False)):
         assert wire.decode_fault(wire.encode_fault(cmd, seq=3)) == cmd
     for event in (Event(3.25, EventKind.MODE, ""),
                   Event(3.25, EventKind.ROTOR_LOST, "rotor 2, 4 lost: reduced attitude", frozenset({2, 4})),
@@ -647,12 +651,12 @@ def test_wire_rejects_bad_frames_with_the_reason(kind):
 
 def test_wire_rejects_bad_fault_and_event_frames():
     with pytest.raises(wire.WireError, match="rotor 0 is not 1..4"):
-        wire.decode_fault(wire.encode_fault(wire.FaultCommand(0, 0.0)))
+        wire.decode_fault(wire.encode_fault_fields(0, MotorFailure.OFF, 0.0, True))
     for lam in (-0.1, 1.01, math.nan, math.inf):
         with pytest.raises(wire.WireError, match="effectiveness"):
-            wire.decode_fault(wire.encode_fault(wire.FaultCommand(1, lam)))
+            wire.decode_fault(wire.encode_fault_fields(1, MotorFailure.PARTIAL, lam, True))
     with pytest.raises(wire.WireError, match="body of"):
-        wire.decode_fault(wire.encode_fault(wire.FaultCommand(1, 0.0))[:-1])
+        wire.decode_fault(wire.encode_fault(wire.FaultCommand(1, RotorFault(MotorFailure.OFF)))[:-1])
     event = wire.encode_event(Event(1.0, EventKind.MODE, "hello"))
     with pytest.raises(wire.WireError, match="text length 5 does not match the 4 bytes"):
         wire.decode_event(event[:-1])
@@ -661,7 +665,7 @@ def test_wire_rejects_bad_fault_and_event_frames():
     with pytest.raises(wire.WireError, match="EVENT: truncated"):
         wire.decode_event(event[:25])
     with pytest.raises(wire.WireError, match="expected a EVENT frame"):
-        wire.decode_event(wire.encode_fault(wire.FaultCommand(1, 0.0)))
+        wire.decode_event(wire.encode_fault(wire.FaultCommand(1, RotorFault(MotorFailure.OFF))))
     with pytest.raises(wire.WireError, match="wire version 1"):
         wire.decode_event(event[:4] + struct.pack("<H", 1) + event[6:])
     n = wire.MAX_TEXT + 1

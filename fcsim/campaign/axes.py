@@ -11,7 +11,10 @@ import math
 from dataclasses import dataclass
 from enum import Enum
 
+from firmware_py.motor_faults import MotorFailure
 from firmware_py.supervisor import Configuration, configuration_for
+
+FAILURE_TYPES = tuple(k.label for k in MotorFailure if k is not MotorFailure.OK)
 
 
 class ValueKind(Enum):
@@ -91,6 +94,11 @@ AXES: tuple[Axis, ...] = (
     Axis("controller", _T, "", "lqi", "reduced-attitude controller after a failure", choices=("lqi", "mpc")),
     Axis("rotors", _T, "", None, "rotors lost at the failure: \"4\", \"2,4\", or \"none\" for a nominal flight "
          "(default: the base flight's own; \"4\" for the generic base flights)"),
+    Axis("failure_type", _T, "", "off", "what happens to the rotors of `rotors` at the failure (firmware_py."
+         "motor_faults, docs/model.md): off (propeller lost), partial (effectiveness below), stuck, slow (time "
+         "constant x4), delayed (50 ms), intermittent (cut-outs of 100 ms mean) or garbage", choices=FAILURE_TYPES),
+    Axis("effectiveness", _N, "", 0.5, "a partial failure's effectiveness lambda (thrust and reaction torque "
+         "scaled); other failure types ignore it", 0.0, 1.0),
     Axis("failure_time_s", _N, "s", None, "time of the failure after the case starts (default: the base flight's "
          "own); with an upset the failure is at the first tick (0)", 0.0, 600.0),
     Axis("detection", _T, "", "detected", "how the flight controller learns of the failure: detected from the IMU "

@@ -12,7 +12,7 @@ import json
 import math
 from dataclasses import asdict, dataclass, fields, replace
 
-from fcsim.campaign.axes import AXES
+from fcsim.campaign.axes import AXES, AXIS
 
 
 @dataclass(frozen=True)
@@ -26,6 +26,8 @@ class Case:
     vehicle: str
     controller: str
     rotors: str
+    failure_type: str
+    effectiveness: float
     failure_time_s: float
     detection: str
     speed_m_s: float
@@ -81,5 +83,10 @@ def significant(value: float, digits: int = 6) -> float:
 
 
 def normalised(case: Case) -> Case:
-    """The case as it is flown: with an upset the failure is at the first tick (failure_time_s 0)."""
-    return replace(case, failure_time_s=0.0) if case.upset and case.failure_time_s != 0.0 else case
+    """The case as it is flown: with an upset the failure is at the first tick (failure_time_s 0); only a partial
+    failure has an effectiveness (the others keep the axis's default, so they do not repeat)."""
+    if case.upset and case.failure_time_s != 0.0:
+        case = replace(case, failure_time_s=0.0)
+    if case.failure_type != "partial" and case.effectiveness != AXIS["effectiveness"].default:
+        case = replace(case, effectiveness=AXIS["effectiveness"].default)
+    return case

@@ -97,5 +97,6 @@ def error_scores(reason: str) -> dict:
     nan = math.nan
     return {"survived": False, "outcome": ERROR, "max_deviation_m": nan, "hold_error_m": nan,
             "altitude_loss_m": nan, "settle_time_s": nan, "touchdown_speed_m_s": nan, "detect_latency_s": nan,
-            "false_alarms": 0, "saturation_s": nan, "flips": 0, "max_tilt_deg": nan, "flight_time_s": nan,
-            "error": reason}
+            "false_alarms": 0, "false_reports": 0, "saturation_s": nan, "flips": 0, "max_tilt_deg": nan,
+            "flight_time_s": nan, "four_rotors": False, "heading_change_deg": nan, "report_latency_s": nan,
+            "effectiveness_error": nan, "error": reason}

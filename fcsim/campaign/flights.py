@@ -2,9 +2,11 @@
 
 Every case flies its base flight up to the failure, then ends the same way, so that outcomes compare:
 
-    t_f = failure_time_s   the rotors of `rotors` lose their propellers (announced to the flight controller at
-                           once, or left for its failure detector to find), and the vehicle is told to Hold where
-                           it is (as an operator or a failsafe would): the hold point is its position at t_f
+    t_f = failure_time_s   the rotors of `rotors` fail as failure_type says (off: they lose their propellers,
+                           announced to the flight controller at once or left for its failure detector to find;
+                           the other types are always for the flight controller to find), and the vehicle is told
+                           to Hold where it is (as an operator or a failsafe would): the hold point is its position
+                           at t_f
     t_f + hold_s           Land; the case ends when the vehicle has landed and disarmed (plus 1 s at rest), or at
                            duration_s
 
@@ -25,6 +27,7 @@ from fcsim.campaign.cases import Case
 from fcsim.physics.environment import TYPICAL_NOISE, Wind
 from fcsim.scenarios import SCENARIOS, Action, Arm, Failure, Hold, Land, Mission, Scenario, Takeoff, Velocity
 from firmware_py.airframe import Airframe
+from firmware_py.motor_faults import MotorFailure, RotorFault, parse_failure
 
 LOWEST_START_M = 0.3  # a case flying from the air starts at least this high (m, centre of mass above ground)
 MISSION_SIDE_M = 4.0  # the mission base flight's square loop (m)
@@ -174,6 +177,7 @@ class FlightPlan:
     announced: bool
     failure_time_s: float
     land_time_s: float
+    fault: RotorFault = RotorFault(MotorFailure.OFF)  # what happens to the rotors of `failed`
 
 
 def plant_of(model: Airframe, case: Case) -> Airframe:
@@ -203,18 +207,20 @@ def plan_flight(case: Case, model: Airframe) -> FlightPlan:
     base = BASE_FLIGHTS[case.scenario]
     start = base.start(case, model)
     failed = parse_rotors(case.rotors)
-    announced = case.detection == "announced"
+    kind = parse_failure(case.failure_type)
+    fault = RotorFault(kind, case.effectiveness if kind is MotorFailure.PARTIAL else math.nan)
+    announced = case.detection == "announced" and kind is MotorFailure.OFF
     t_f, t_land = case.failure_time_s, case.failure_time_s + case.hold_s
     ending: tuple[Action, ...] = (Hold(t_f), Land(t_land))
     if failed:
-        ending = (Failure(t_f, tuple(sorted(failed)), announced), *ending)
+        ending = (Failure(t_f, tuple(sorted(failed)), announced, fault.kind, fault.value), *ending)
     scenario = Scenario(
         name=case.case_id, description=f"campaign case on {base.name}: {base.description}",
         duration_s=case.duration_s, actions=(*start.actions, *ending), start_position=start.position,
         start_velocity=start.velocity, start_attitude=start.attitude, start_rate=start.rate, noise=TYPICAL_NOISE,
         wind=wind_of(case), end_when_disarmed=True,
     )
-    return FlightPlan(scenario, plant_of(model, case), model, failed, announced, t_f, t_land)
+    return FlightPlan(scenario, plant_of(model, case), model, failed, announced, t_f, t_land, fault)
 
 
 def with_defaults(base: BaseFlight, values: dict[str, object]) -> dict[str, object]:

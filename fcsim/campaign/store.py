@@ -24,8 +24,11 @@ JOURNAL = "results.journal"
 SCORE_COLUMNS: tuple[tuple[str, str], ...] = (
     ("survived", "bool"), ("outcome", "string"), ("max_deviation_m", "float64"), ("hold_error_m", "float64"),
     ("altitude_loss_m", "float64"), ("settle_time_s", "float64"), ("touchdown_speed_m_s", "float64"),
-    ("detect_latency_s", "float64"), ("false_alarms", "int64"), ("saturation_s", "float64"), ("flips", "int64"),
-    ("max_tilt_deg", "float64"), ("flight_time_s", "float64"), ("error", "string"), ("wall_s", "float64"),
+    ("detect_latency_s", "float64"), ("false_alarms", "int64"), ("false_reports", "int64"),
+    ("saturation_s", "float64"), ("flips", "int64"),
+    ("max_tilt_deg", "float64"), ("flight_time_s", "float64"), ("four_rotors", "bool"),
+    ("heading_change_deg", "float64"), ("report_latency_s", "float64"), ("effectiveness_error", "float64"),
+    ("error", "string"), ("wall_s", "float64"),
     ("fcsim_version", "string"),
 )
 _AXIS_TYPES = {ValueKind.TEXT: "string", ValueKind.NUMBER: "float64", ValueKind.INTEGER: "int64"}

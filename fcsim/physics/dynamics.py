@@ -221,6 +221,15 @@ def motor_command_limits(cmd: np.ndarray, k: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
+def lag_factors(lag_scale: np.ndarray, k: np.ndarray, dt: float) -> np.ndarray:
+    """Per rotor, the exact first-order lag factor exp(-dt / (sigma * lag_scale_i)) of one step of dt seconds."""
+    c = np.empty(4)
+    for i in range(4):
+        c[i] = math.exp(-dt / (k[K_SIGMA] * lag_scale[i]))
+    return c
+
+
+@njit(cache=True)
 def _stage(out: np.ndarray, x: np.ndarray, h: float, slope: np.ndarray) -> np.ndarray:
     """out = x + h slope (the Euler step of h seconds along slope), returned."""
     for j in range(STATE_SIZE):
@@ -230,10 +239,11 @@ def _stage(out: np.ndarray, x: np.ndarray, h: float, slope: np.ndarray) -> np.nd
 
 @njit(cache=True)
 def _rk4_step(
-    x: np.ndarray, target: np.ndarray, c: float, lam: np.ndarray, k: np.ndarray, wind: np.ndarray, dt: float
+    x: np.ndarray, target: np.ndarray, c: np.ndarray, lam: np.ndarray, k: np.ndarray, wind: np.ndarray, dt: float
 ) -> None:
     """One RK4 step of dt seconds in place: rigid body with the rotor thrusts held at their start-of-step
-    values, then the rotor states moved exactly along the first-order lag (c = exp(-dt/sigma)) to `target`."""
+    values, then the rotor states moved exactly along their first-order lags (c_i = exp(-dt/sigma_i)) to
+    `target`."""
     thrust = x[13:17].copy()
     xs = np.empty(STATE_SIZE)  # the state at an inner stage, x + h k
     k1 = derivative(x, thrust, lam, k, wind)
@@ -246,7 +256,7 @@ def _rk4_step(
     for j in range(6, 10):
         x[j] /= norm
     for i in range(4):
-        x[13 + i] = c * x[13 + i] + (1.0 - c) * target[i]
+        x[13 + i] = c[i] * x[13 + i] + (1.0 - c[i]) * target[i]
 
 
 @njit(cache=True)
@@ -259,7 +269,7 @@ def integrate(
     along the first-order lag toward the (limited) command.
     """
     target = motor_command_limits(cmd, k)
-    c = math.exp(-dt / k[K_SIGMA])
+    c = lag_factors(np.ones(4), k, dt)
     for _ in range(steps):
         _rk4_step(x, target, c, lam, k, wind, dt)
 
@@ -279,6 +289,7 @@ def integrate_until_touchdown(
     steps: int,
     airborne: bool,
     before: np.ndarray,
+    lag_scale: np.ndarray,
 ) -> tuple[int, bool, bool]:
     """As `integrate`, but stop after the step in which a touchdown happens.
 
@@ -286,10 +297,11 @@ def integrate_until_touchdown(
     above AIRBORNE_HEIGHT_M); a touchdown is the first step ending with the lowest foot at or below z = 0
     while airborne.
     `before` receives the state at the start of that step (still in free flight).
+    lag_scale (4,): each rotor's motor time constant over the airframe's (1 healthy; a slow motor's > 1).
     Returns (steps taken, touched down, airborne at the end).
     """
     target = motor_command_limits(cmd, k)
-    c = math.exp(-dt / k[K_SIGMA])
+    c = lag_factors(lag_scale, k, dt)
     for n in range(steps):
         if airborne:
             before[:] = x

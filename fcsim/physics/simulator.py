@@ -1,4 +1,4 @@
-"""The simulated vehicle: state, propeller failures, wind, sensors, touchdown records.
+"""The simulated vehicle: state, rotor faults (propeller and motor), wind, sensors, touchdown records.
 
 The simulator advances by whole flight-controller periods; inside, the jitted RK4 runs at the physics rate
 (default 1 kHz). It reads no clock: time is the step count times dt.
@@ -13,8 +13,10 @@ import numpy as np
 
 from fcsim.physics import dynamics as dyn
 from fcsim.physics.environment import NO_NOISE, GustProcess, NormalDraws, SensorNoise, Wind
+from fcsim.physics.faults import MotorFaults
 from firmware_py.airframe import Airframe
 from firmware_py.frames import SensorFrame, TruthFrame
+from firmware_py.motor_faults import RotorFault
 
 PHYSICS_RATE_HZ = 1000
 
@@ -68,6 +70,7 @@ class Simulator:
         self.state = np.zeros(dyn.STATE_SIZE)
         self.state[6] = 1.0
         self.effectiveness = np.ones(4)  # lambda_i: 1 healthy, 0 propeller lost
+        self.motor_faults = MotorFaults(airframe, seed)  # draws from streams of its own, never from `rng`
         self.steps = 0
         self.touchdowns: list[Touchdown] = []
         self._airborne = False
@@ -118,6 +121,14 @@ class Simulator:
             raise ValueError(f"effectiveness must be within [0, 1], got {value}")
         self.effectiveness[rotor - 1] = value
 
+    def set_fault(self, rotor: int, fault: RotorFault) -> None:
+        """Give rotor 1..4 a fault from now on (fcsim.physics.faults): OFF and PARTIAL set its effectiveness, the
+        motor faults its command stage; OK makes it healthy again (effectiveness 1, no motor fault)."""
+        self.set_effectiveness(rotor, fault.effectiveness)
+        i = rotor - 1
+        period = self._period_s or 1.0 / 500
+        self.motor_faults.set(rotor, fault, float(self.state[13 + i]), float(self._last_cmd[i]), period)
+
     # --- time ---------------------------------------------------------------------------------------------
     @property
     def time_s(self) -> float:
@@ -129,14 +140,16 @@ class Simulator:
             self._period_s, self._period_steps = duration_s, int(round(duration_s / self.dt))
         steps = self._period_steps
         self._last_cmd = np.asarray(thrust_cmd_n, dtype=float)
+        faults = self.motor_faults
+        motor_cmd = faults.shape(self._last_cmd, duration_s) if faults.active else self._last_cmd
         if not self._calm:  # else the wind stays the mean
             self._wind = self._gusts.advance(steps * self.dt)
         before = self._before
         while steps > 0:
             # Touchdowns are found at the physics step, not at the end of the command period.
             done, touched, self._airborne = dyn.integrate_until_touchdown(
-                self.state, self._last_cmd, self.effectiveness, self.params, self._wind, self.dt, steps,
-                self._airborne, before)
+                self.state, motor_cmd, self.effectiveness, self.params, self._wind, self.dt, steps,
+                self._airborne, before, faults.lag_scale)
             self.steps += done
             steps -= done
             if touched:

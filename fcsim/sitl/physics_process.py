@@ -95,9 +95,9 @@ class PhysicsProcess:
             cmd = self.gate.decode(wire.decode_fault, payload, "fault")
             if cmd is None:
                 continue
-            self.world.sim.set_effectiveness(cmd.rotor, cmd.effectiveness)
-            self.world.log.add_event(t, f"fault: rotor {cmd.rotor} effectiveness {cmd.effectiveness:g}",
-                                     WorldEvent.FAULT, frozenset({cmd.rotor}))
+            self.world.sim.set_fault(cmd.rotor, cmd.fault)
+            self.world.log.add_event(t, f"fault: rotor {cmd.rotor} {cmd.fault.describe()}", WorldEvent.FAULT,
+                                     frozenset({cmd.rotor}))
 
     def _sensors(self, k: int) -> bytes:
         """The SENSORS payload of tick k: the simulator's noisy readings now (draws the tick's noise)."""

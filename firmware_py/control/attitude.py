@@ -114,7 +114,9 @@ class AttitudeController:
 
 
 @njit(cache=True)
-def _mix(thrust_n, tx, ty, tz, ell, kd, lo, hi):
+def _mix(thrust_n, tx, ty, tz, ell, kd, lo, hi, lam):
+    """Rotor commands (N) for total thrust and torques, allocated on the thrust each rotor produces (lam_i times its
+    command, lam_i > 0): the limits [lo, hi] of a command are [lam_i lo, lam_i hi] of thrust produced."""
     base = np.array(
         [
             thrust_n / 4 - ty / (2 * ell),
@@ -127,13 +129,14 @@ def _mix(thrust_n, tx, ty, tz, ell, kd, lo, hi):
     scale = 1.0
     for i in range(4):
         b, y = base[i], yaw[i]
-        if y > 0 and b + y > hi:
-            scale = min(scale, max(0.0, (hi - b) / y))
-        elif y < 0 and b + y < lo:
-            scale = min(scale, max(0.0, (lo - b) / y))
+        low, high = lam[i] * lo, lam[i] * hi
+        if y > 0 and b + y > high:
+            scale = min(scale, max(0.0, (high - b) / y))
+        elif y < 0 and b + y < low:
+            scale = min(scale, max(0.0, (low - b) / y))
     out = base + scale * yaw
     for i in range(4):
-        out[i] = min(max(out[i], lo), hi)
+        out[i] = min(max(out[i], lam[i] * lo), lam[i] * hi) / lam[i]
     return out
 
 
@@ -141,13 +144,16 @@ class Mixer:
     """Four-rotor "+" mixer: total thrust (N) and body torque (N m) -> rotor thrusts F1..F4 (N).
 
     tau_x = l (F2 - F4), tau_y = l (F3 - F1), tau_z = k_d (F1 - F2 + F3 - F4) - gamma r (drag compensated).
-    Saturation keeps thrust and roll/pitch first and gives up yaw first.
+    Saturation keeps thrust and roll/pitch first and gives up yaw first. With effectiveness lam_i < 1 (a damaged
+    rotor, firmware_py.rotor_health) the thrusts above are what the rotors produce, F_i = lam_i x command_i.
     """
 
     def __init__(self, airframe: Airframe) -> None:
         self.a = airframe
+        self._healthy = np.ones(4)
 
-    def mix(self, thrust_n: float, torque: np.ndarray, yaw_rate: float = 0.0) -> np.ndarray:
+    def mix(self, thrust_n: float, torque: np.ndarray, yaw_rate: float = 0.0,
+            effectiveness: np.ndarray | None = None) -> np.ndarray:
         a = self.a
         tz = torque[2] + a.yaw_drag_n_m_s * yaw_rate
         return _mix(
@@ -159,4 +165,5 @@ class Mixer:
             a.torque_coefficient_m,
             a.thrust_min_n,
             a.thrust_max_n,
+            self._healthy if effectiveness is None else effectiveness,
         )

@@ -23,11 +23,16 @@ from firmware_py.mavlink.bridge import Bridge, VehicleState
 from firmware_py.mavlink.link import mavlink
 from firmware_py.mavlink.params import ParamStore
 from firmware_py.mavlink.px4_modes import Px4Mode, reported_mode
+from firmware_py.motor_faults import MotorFailure, RotorFault
 from firmware_py.supervisor import Configuration, configuration_for
 
 S = mavlink  # the MAVLink common dialect: S.MAV_RESULT_ACCEPTED, S.MAVLink_heartbeat_message, ...
 
-SendFault = Callable[[int, float, bool], None]  # (rotor 1-4, effectiveness 0..1, announce to the supervisor)
+SendFault = Callable[[int, RotorFault, bool], None]  # (rotor 1-4, its fault, announce to the supervisor)
+
+# The parameter of each motor failure type that has one, and its unit in SI (RotorFault.value).
+FAILURE_PARAMETERS = {MotorFailure.PARTIAL: ("SIM_MOT_EFF", 1.0), MotorFailure.SLOW: ("SIM_MOT_SLOW", 1.0),
+                      MotorFailure.DELAYED: ("SIM_MOT_DELAY", 1e-3), MotorFailure.INTERMITTENT: ("SIM_MOT_INT", 1e-3)}
 
 # NAV_DLL_ACT and COM_OBL_RC_ACT actions fcsim carries out.
 DLL_ACTIONS = {1: "hold", 2: "return", 3: "land", 5: "terminate"}
@@ -43,7 +48,7 @@ class Autopilot:
         self.watch = bridge.watch
         self.selected = Px4Mode.LOITER  # the mode a vehicle on the ground shows (and starts in, if armed)
         self.mission_items: tuple = ()  # NavItems of the uploaded mission (uploaded to the endpoint, relayed)
-        self.injected: set[int] = set()  # rotors the physics has been told to stop
+        self.injected: dict[int, RotorFault] = {}  # rotors the physics has been given a fault, and the fault
         self.cruise_speed_m_s: float | None = None  # DO_CHANGE_SPEED (until restart); None: MPC_XY_CRUISE
         self.mission_seq = 0  # MAVLink seq of the mission item being (or last) flown; len(mission) when done
         self._dll_triggered = False
@@ -77,12 +82,17 @@ class Autopilot:
                 configuration=fc.configuration, phase=fc.supervisor.phase, failed_rotors=fc.supervisor.failed,
                 home=c.home, ground_z_m=c.ground_z_m, target=c.target.copy(), mission_seq=mission_seq,
                 prearm_ok=not reason, prearm_reason=reason, thrust_max_n=fc.airframe.thrust_max_n,
-                px4_mode=reported_mode(c.mode, self.selected), truth=truth)
+                px4_mode=reported_mode(c.mode, self.selected), truth=truth,
+                effectiveness=tuple(float(x) for x in act.effectiveness), effectiveness_std=self._effectiveness_std())
         for seq in c.reached:
             self.bridge.reached.put(seq)
         c.reached.clear()
         for event in fc.events:
             self.bridge.events.put((int(event.severity), event.text))
+
+    def _effectiveness_std(self) -> tuple[float, ...]:
+        det = self.fc.detector
+        return tuple(float(x) for x in det.estimator.std) if det is not None else (0.0,) * 4
 
     def set_mission(self, items: tuple) -> None:
         """A new mission was uploaded (to the endpoint process): progress starts over."""
@@ -106,8 +116,8 @@ class Autopilot:
     def prearm_reason(self) -> str:
         """Why arming would be refused now ("" when it would succeed)."""
         fc = self.fc
-        if fc.supervisor.failed:
-            rotors = ", ".join(map(str, sorted(fc.supervisor.failed)))
+        if fc.supervisor.failed or self.injected:
+            rotors = ", ".join(map(str, sorted(fc.supervisor.failed | set(self.injected))))
             return f"rotor {rotors} failed (clear it with INJECT_FAILURE type OK)"
         if fc.last_position[2] > fc.commander.ground_z_m + fc.commander.settings.landed_height_m:
             return "not on the ground"
@@ -261,33 +271,42 @@ class Autopilot:
         self.fc.terminate()
         return S.MAV_RESULT_ACCEPTED, "Flight termination: rotors stopped"
 
-    def _do_inject(self, rotors: tuple[int, ...], off: bool) -> tuple[int, str]:
-        """Stop (off) or restore rotors in the physics; see docs in the endpoint module for the rules."""
+    def _do_inject(self, rotors: tuple[int, ...], kind: MotorFailure) -> tuple[int, str]:
+        """Give rotors a fault in the physics, or clear it (OK); see the rules in the commands module."""
         if int(self.params.get("SYS_FAILURE_EN")) == 0:
             return S.MAV_RESULT_DENIED, "Failure injection denied: SYS_FAILURE_EN is 0"
         names = ", ".join(map(str, rotors))
-        if not off:
+        if kind is MotorFailure.OK:
             for r in rotors:
-                self.send_fault(r, 1.0, False)
-                self.injected.discard(r)
+                self.send_fault(r, RotorFault(MotorFailure.OK), False)
+                self.injected.pop(r, None)
             if not self.fc.commander.flying:
                 self.fc.clear_failures(set(rotors))
             return S.MAV_RESULT_ACCEPTED, f"Failure cleared: rotor {names} working again"
         if not self.fc.commander.flying:
             return S.MAV_RESULT_DENIED, "Failure injection denied: the vehicle is not flying"
-        new = set(rotors) - self.injected
+        fault = self._fault(kind)
+        new = [r for r in rotors if self.injected.get(r) != fault]
         if not new:
-            return S.MAV_RESULT_ACCEPTED, f"Failure injection: rotor {names} already off"
-        after = frozenset(self.injected | new | self.fc.supervisor.failed)
-        if configuration_for(after) is Configuration.UNCONTROLLABLE:
-            lost = ", ".join(map(str, sorted(after)))
-            return S.MAV_RESULT_DENIED, f"Failure injection denied: without rotors {lost} no relaxed hover exists"
-        announce = int(self.params.get("FD_ANNOUNCE")) == 1
+            return S.MAV_RESULT_ACCEPTED, f"Failure injection: rotor {names} already {fault.describe()}"
+        if kind is MotorFailure.OFF:
+            off = {r for r, f in self.injected.items() if f.kind is MotorFailure.OFF}
+            after = frozenset(off | set(new) | self.fc.supervisor.failed)
+            if configuration_for(after) is Configuration.UNCONTROLLABLE:
+                lost = ", ".join(map(str, sorted(after)))
+                return S.MAV_RESULT_DENIED, f"Failure injection denied: without rotors {lost} no relaxed hover exists"
+        announce = kind is MotorFailure.OFF and int(self.params.get("FD_ANNOUNCE")) == 1
         for r in sorted(new):
-            self.send_fault(r, 0.0, announce)
-            self.injected.add(r)
+            self.send_fault(r, fault, announce)
+            self.injected[r] = fault
         how = "announced to the supervisor" if announce else "the supervisor must detect it"
-        return S.MAV_RESULT_ACCEPTED, f"Failure injected: rotor {', '.join(map(str, sorted(new)))} off ({how})"
+        return S.MAV_RESULT_ACCEPTED, f"Failure injected: rotor {', '.join(map(str, sorted(new)))} " \
+                                      f"{fault.describe()} ({how})"
+
+    def _fault(self, kind: MotorFailure) -> RotorFault:
+        """The fault of a failure type, with its parameter from SIM_MOT_* (SI units: ms parameters in seconds)."""
+        name, unit = FAILURE_PARAMETERS.get(kind, ("", 0.0))
+        return RotorFault(kind, float(self.params.get(name)) * unit if name else math.nan)
 
     # --- failsafes ----------------------------------------------------------------------------------------
     def _failsafes(self) -> None:

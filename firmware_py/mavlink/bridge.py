@@ -42,6 +42,9 @@ class VehicleState:
     thrust_max_n: float
     px4_mode: Px4Mode  # the mode HEARTBEAT reports
     truth: TruthFrame | None = None  # the physics' ground truth (newest TRUTH frame): telemetry only, never control
+    # lambda_hat of rotors 1-4 (firmware_py.effectiveness) and its standard deviation
+    effectiveness: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
+    effectiveness_std: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
 
     @property
     def time_s(self) -> float:

@@ -6,11 +6,13 @@ ACK_DEADLINE_S (e.g. the physics process stopped). A retry (same sender, command
 > 0) while the first is pending is not executed twice; after it was answered, the same answer is sent again.
 NaN parameters mean "default". Unknown commands get UNSUPPORTED.
 
-Failure injection (MAV_CMD_INJECT_FAILURE, 420): param1 = 101 (motor), param2 = 0 (OK: clear) or 1 (OFF),
-param3 = rotor 1-4 (the paper's numbering, = PX4 motor instance), 0 = all, NaN: param4 is a bitmask (bit 0 =
-rotor 1). Answers: SYS_FAILURE_EN = 0 -> DENIED; other units or types -> UNSUPPORTED; on the ground or disarmed
--> DENIED (a failure is injected in flight; clearing is allowed anywhere); a rotor already off -> ACCEPTED,
-nothing changes; a combination that leaves no relaxed hover (adjacent rotors, three or four) -> DENIED.
+Failure injection (MAV_CMD_INJECT_FAILURE, 420): param1 = 101 (motor), param2 = PX4's failure type: 0 OK
+(clear), 1 OFF, 2 STUCK, 3 GARBAGE, 4 WRONG (partial: SIM_MOT_EFF), 5 SLOW (SIM_MOT_SLOW), 6 DELAYED (SIM_MOT_DELAY),
+7 INTERMITTENT (SIM_MOT_INT) (firmware_py.motor_faults), param3 = rotor 1-4 (the paper's numbering, = PX4 motor
+instance), 0 = all, NaN: param4 is a bitmask (bit 0 = rotor 1). Answers: SYS_FAILURE_EN = 0 -> DENIED; other units
+(sensors, GPS, battery, ...) or types -> UNSUPPORTED; on the ground or disarmed -> DENIED (a failure is injected in
+flight; clearing is allowed anywhere); a rotor already off -> ACCEPTED, nothing changes; OFF for a combination that
+leaves no relaxed hover (adjacent rotors, three or four) -> DENIED.
 """
 
 from __future__ import annotations
@@ -27,12 +29,14 @@ from firmware_py.mavlink.bridge import Bridge, Request
 from firmware_py.mavlink.geo import GLOBAL_FRAMES, Home, world_from_global
 from firmware_py.mavlink.link import Address, Link, mavlink
 from firmware_py.mavlink.px4_modes import Px4Mode
+from firmware_py.motor_faults import MotorFailure
 
 S = mavlink
 ACK_DEADLINE_S = 0.4
 ANSWER_CACHE_S = 3.0
 FORCE_MAGIC = 21196
 MOTOR_UNIT = 101
+FAILURE_TYPES = tuple(float(k) for k in MotorFailure)  # every PX4 FAILURE_TYPE (0-7) is simulated for motors
 
 
 @dataclass(frozen=True)
@@ -153,12 +157,12 @@ class CommandRouter:
             first = int(p[0]) if math.isfinite(p[0]) and p[0] >= 0 else 0
             return Request("mission_start", (first,))
         if c == S.MAV_CMD_INJECT_FAILURE:
-            if p[0] != MOTOR_UNIT or p[1] not in (0, 1):
+            if p[0] != MOTOR_UNIT or p[1] not in FAILURE_TYPES:
                 return S.MAV_RESULT_UNSUPPORTED
             rotors = motor_instances(p[2], p[3])
             if rotors is None:
                 return S.MAV_RESULT_DENIED
-            return Request("inject", (rotors, p[1] == 1))
+            return Request("inject", (rotors, MotorFailure(int(p[1]))))
         return S.MAV_RESULT_UNSUPPORTED
 
     def _height(self, altitude: float) -> float:

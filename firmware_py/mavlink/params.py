@@ -130,6 +130,14 @@ PARAMETERS: tuple[ParamSpec, ...] = (
               ((0, "position, i.e. hold"), (3, "return"), (4, "land"), (5, "hold"), (6, "terminate"))),
     ParamSpec("MAV_SYS_ID", _I, 1, 1, 250, "", "MAVLink system id (read-only in fcsim: it is 1 + instance, from "
               "the command line).", read_only=True),
+    ParamSpec("SIM_MOT_EFF", _R, 0.5, 0.0, 1.0, "", "fcsim-specific. Effectiveness a motor keeps under "
+              "MAV_CMD_INJECT_FAILURE type WRONG (4): thrust and reaction torque scaled by it."),
+    ParamSpec("SIM_MOT_SLOW", _R, 4.0, 1.0, 100.0, "", "fcsim-specific. Factor on a motor's time constant under "
+              "failure type SLOW (5)."),
+    ParamSpec("SIM_MOT_DELAY", _I, 50, 0, 2000, "ms", "fcsim-specific. How late commands reach a motor under "
+              "failure type DELAYED (6)."),
+    ParamSpec("SIM_MOT_INT", _I, 100, 2, 10000, "ms", "fcsim-specific. Mean length of a motor's random cut-outs "
+              "under failure type INTERMITTENT (7); it runs 500 ms on average between them."),
 )
 _INDEX = {spec.name: i for i, spec in enumerate(PARAMETERS)}
 

@@ -51,7 +51,9 @@ DEFAULT_RATES_HZ: dict[str, float] = {
     "VFR_HUD": 4.0,
     "MISSION_CURRENT": 1.0,
     "POSITION_TARGET_LOCAL_NED": 10.0,
+    "NAMED_VALUE_FLOAT": 20.0,
 }
+EFFECTIVENESS_SLOT_MS = 50  # NAMED_VALUE_FLOAT names rotor (time_boot_ms // 50) % 4 + 1: each rotor at 5 Hz
 
 PWM_MIN, PWM_MAX = 1000, 2000
 STANDARD_GRAVITY = 9.80665  # m/s^2 per g (MAVLink's mG)
@@ -223,6 +225,14 @@ def esc_status(state: VehicleState, ctx: TelemetryContext) -> S.MAVLink_message:
     return EscStatus(0, int(state.time_s * 1e6), rpm, [BATTERY_VOLTAGE_V] * 4, current)
 
 
+def named_value_float(state: VehicleState, ctx: TelemetryContext) -> S.MAVLink_message:
+    """The flight controller's estimate of one rotor's effectiveness, "LAMHAT1" .. "LAMHAT4" in turn: the rotor is
+    (time_boot_ms // EFFECTIVENESS_SLOT_MS) % 4 + 1, so at the default 20 Hz each rotor's comes at 5 Hz."""
+    ms = boot_ms(state)
+    rotor = (ms // EFFECTIVENESS_SLOT_MS) % 4 + 1
+    return S.MAVLink_named_value_float_message(ms, f"LAMHAT{rotor}".encode(), state.effectiveness[rotor - 1])
+
+
 def system_time(state: VehicleState, ctx: TelemetryContext) -> S.MAVLink_message:
     return S.MAVLink_system_time_message(int(time.time() * 1e6), boot_ms(state))
 
@@ -296,6 +306,7 @@ BUILDERS: dict[str, Callable[[VehicleState, TelemetryContext], S.MAVLink_message
     "SERVO_OUTPUT_RAW": servo_output_raw,
     "ACTUATOR_OUTPUT_STATUS": actuator_output_status,
     "ESC_STATUS": esc_status,
+    "NAMED_VALUE_FLOAT": named_value_float,
     "SYSTEM_TIME": system_time,
     "VFR_HUD": vfr_hud,
     "MISSION_CURRENT": mission_current,
