@@ -14,7 +14,7 @@ setpoints) and carries out and announces the action that comes back.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 from dataclasses import dataclass
 from enum import Enum
 
@@ -112,11 +112,11 @@ def carry_out(fc: FlightController, action: FailsafeAction, return_height_m: flo
     return True
 
 
-def prearm_reason(fc: FlightController) -> str:
-    """Why arming would be refused now ("" when it would succeed): a rotor counted lost (cleared on the ground
-    with INJECT_FAILURE type OK), or not on the ground."""
-    if fc.supervisor.failed:
-        rotors = ", ".join(map(str, sorted(fc.supervisor.failed)))
+def prearm_reason(fc: FlightController, injected: Collection[int] = ()) -> str:
+    """Why arming would be refused now ("" when it would succeed): a rotor counted lost or given a fault
+    (`injected`; both cleared on the ground with INJECT_FAILURE type OK), or not on the ground."""
+    if fc.supervisor.failed or injected:
+        rotors = ", ".join(map(str, sorted(fc.supervisor.failed | set(injected))))
         return f"rotor {rotors} failed (clear it with INJECT_FAILURE type OK)"
     if fc.last_position[2] > fc.commander.ground_z_m + fc.commander.settings.landed_height_m:
         return "not on the ground"

@@ -32,6 +32,7 @@ import pytest
 from fcsim.sitl.launcher import Instance, InstanceConfig
 from firmware_py import wire
 from firmware_py.frames import ActuatorFrame, SensorFrame
+from firmware_py.motor_faults import MotorFailure, RotorFault
 from firmware_py.transport import Inbox, key, observer_session
 from firmware_py.zenoh_auth import Role, default_directory, load
 
@@ -215,12 +216,12 @@ def sensor_frame(seq: int = 7, position: tuple[float, float, float] = (0.0, 0.0,
 
 def actuator_frame(seq: int = 7, thrust: tuple[float, ...] = (1.0, 2.0, 3.0, 4.0)) -> ActuatorFrame:
     return ActuatorFrame(seq, np.array(thrust, dtype=float), True, True, 3, 2, np.array([0.1, 0.2, 0.97]),
-                         np.array([0.0, 0.3, 0.95]))
+                         np.array([0.0, 0.3, 0.95]), np.array([1.0, 0.5, 0.0, 0.9]))
 
 
 def bad_variants(good: bytes, kind: wire.Kind, non_finite: bytes) -> list[tuple[bytes, str]]:
     """(payload, the reason the receiver must log) for one frame kind."""
-    other = wire.encode_fault(wire.FaultCommand(1, 0.5))
+    other = wire.encode_fault(wire.FaultCommand(1, RotorFault(MotorFailure.PARTIAL, 0.5)))
     body = len(good) - HEADER
     return [
         (b"\x00garbage", f"8 bytes is shorter than the {HEADER}-byte header"),

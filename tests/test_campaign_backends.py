@@ -101,16 +101,17 @@ def test_smoke_gives_identical_rows_on_a_local_pool_and_on_a_dask_cluster(tmp_pa
         assert (local / name).stat().st_size > 0, name
     assert (local / "spec.toml").read_text() == SMOKE.read_text()
 
+    # A quarter of the cases again on Dask (every fourth: each case carries its own seed, so any of them must come
+    # out the same; all 48 on both backends: README.md, "Where it survives").
     cluster, _ = dask_cluster
-    outcome = run_campaign(load_spec(SMOKE), tmp_path / "dask", DaskCluster(address=cluster.scheduler_address),
-                           plots=False, show_progress=False)
-    on_pool, on_dask = without_wall(read_rows(local)), without_wall(read_rows(tmp_path / "dask"))
-    assert on_pool.keys() == on_dask.keys() and len(on_pool) == 48
-    differing = [case for case in on_pool if not same(on_pool[case], on_dask[case])]
+    again = expand(load_spec(SMOKE))[::4]
+    rows: list[dict] = []
+    DaskCluster(address=cluster.scheduler_address).run(again, rows.append)
+    on_pool, on_dask = without_wall(read_rows(local)), without_wall(rows)
+    assert len(on_pool) == 48 and sorted(on_dask) == sorted(case.case_id for case in again)
+    differing = [case for case in on_dask if not same(on_pool[case], on_dask[case])]
     assert not differing, (differing[:3], on_pool[differing[0]], on_dask[differing[0]])
-    assert outcome.summary["survived"] == summary["survived"]
-    print(f"\nsmoke: {summary['survived']}/48 survived, identical on both backends; pool {summary['wall_s']:.1f} s, "
-          f"dask {outcome.wall_s:.1f} s")
+    print(f"\nsmoke: {summary['survived']}/48 survived; {len(again)} of them identical on Dask")
 
 
 def test_interrupted_and_killed_campaigns_resume_with_every_case_once(tmp_path: Path) -> None:

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 
+import numpy as np
 import pytest
 
 from fcsim.runner import RunOutcome, run_scenario
@@ -39,13 +40,29 @@ def test_the_thrust_efficiency_is_found_in_flight(mass: float, thrust_scale: flo
 
 def test_the_estimate_holds_still_on_the_ground_and_is_bounded() -> None:
     eta = ThrustEfficiency(MODEL, 0.002)
-    eta.command([1.0, 1.0, 1.0, 1.0])
-    eta.update(50.0, judging=False)  # contact forces: not judged
+    healthy = np.ones(4)
+    eta.update(50.0, speeds(1.0), healthy, judging=False)  # contact forces: not judged
     assert eta.value == 1.0
     for _ in range(5000):
-        eta.command([3.8, 3.8, 3.8, 3.8])
-        eta.update(100.0, judging=True)
+        eta.update(100.0, speeds(3.8), healthy, judging=True)
     assert eta.value == 1.6
+
+
+def speeds(thrust_n: float) -> np.ndarray:
+    """ESC speeds (rad/s) of four rotors giving thrust_n each."""
+    return np.full(4, np.sqrt(thrust_n / MODEL.thrust_coefficient_n_s2))
+
+
+def test_a_partial_loss_the_mixer_compensates_is_no_loss_of_efficiency() -> None:
+    """Rotor 4 at lambda 0.5, allocated with 0.5 and commanded twice as much: the thrust it gives is what the mixer
+    expects, eta stays 1."""
+    eta = ThrustEfficiency(MODEL, 0.002)
+    hover = MODEL.weight_n / 4
+    rotors = speeds(hover)
+    rotors[3] = np.sqrt(2 * hover / MODEL.thrust_coefficient_n_s2)
+    for _ in range(2000):
+        eta.update(MODEL.weight_n / MODEL.mass_kg, rotors, np.array([1.0, 1.0, 1.0, 0.5]), judging=True)
+    assert eta.value == pytest.approx(1.0, abs=1e-3)
 
 
 @pytest.mark.parametrize("case", [1, 2])

@@ -20,6 +20,7 @@ from fcsim.testing import instance_processes, start_sitl
 from firmware_py import wire
 from firmware_py.frames import ActuatorFrame
 from firmware_py.mavlink.telemetry import EscStatus
+from firmware_py.motor_faults import MotorFailure, RotorFault
 from firmware_py.sequence import REALTIME_AHEAD_TICKS, LockstepSequence, RealtimeSequence, Verdict
 from firmware_py.service import FIRST_REASONS, FrameGate
 from firmware_py.transport import Inbox, observer_session, open_session, publisher, unix_endpoint, zenoh_port
@@ -68,7 +69,7 @@ def test_an_outsider_cannot_fail_a_rotor_stop_the_lockstep_or_fly_the_motors():
             put = {t: publisher(outsider, f"fcsim/{n}/{t}") for t in ("sensors", "actuators", "faults")}
             time.sleep(1.0)  # what a connection would need to be routed
             k = int(v.time_s / 0.002)
-            put["faults"](wire.encode_fault(wire.FaultCommand(3, 0.0, annunciated=True)))
+            put["faults"](wire.encode_fault(wire.FaultCommand(3, RotorFault(MotorFailure.OFF), annunciated=True)))
             ahead = wire.encode_sensors(wire.decode_sensors(wire.encode_readings(
                 wire.Kind.SENSORS, k + 1000, (k + 1000) * 0.002, [0.0] * 6 + [1.0, 0, 0, 0] + [0.0] * 10)))
             put["sensors"](ahead)

@@ -114,7 +114,11 @@ class LocalPool:
             while queue or running:
                 while queue and len(running) < 2 * workers:
                     case = queue.pop()
-                    running[pool.submit(fly_in_worker, case, self.processes)] = case
+                    try:
+                        running[pool.submit(fly_in_worker, case, self.processes)] = case
+                    except BrokenProcessPool:  # a worker died since the last results: as if a result said so
+                        queue.append(case)
+                        return list(running.values())
                 done, _ = wait(running, return_when=FIRST_COMPLETED)
                 for future in done:
                     case = running.pop(future)

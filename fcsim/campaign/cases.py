@@ -26,6 +26,8 @@ class Case:
     vehicle: str
     controller: str
     rotors: str
+    failure_type: str
+    effectiveness: float
     failure_time_s: float
     detection: str
     speed_m_s: float

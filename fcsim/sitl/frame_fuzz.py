@@ -19,6 +19,7 @@ import numpy as np
 from firmware_py import wire
 from firmware_py.events import Event, EventKind
 from firmware_py.frames import ActuatorFrame
+from firmware_py.motor_faults import MotorFailure, RotorFault
 
 # Keys each stand-in may publish (zenoh_auth.PUBLISHES): as the physics towards the flight controller, as the
 # flight controller towards the physics.
@@ -42,7 +43,9 @@ def _valid(topic: str, rng: random.Random, seq: int) -> bytes:
         frame = ActuatorFrame(seq, np.array([rng.uniform(0, 4) for _ in range(4)]), True, True)
         return wire.encode_actuators(frame, seq * 0.002)
     if topic == "faults":
-        return wire.encode_fault(wire.FaultCommand(rng.randint(1, 4), rng.random()))
+        failure = rng.choice(list(MotorFailure))
+        value = rng.random() if failure is MotorFailure.PARTIAL else math.nan  # nan: the type's default
+        return wire.encode_fault(wire.FaultCommand(rng.randint(1, 4), RotorFault(failure, value)))
     kind = rng.choice(list(EventKind))
     rotors = frozenset(r for r in (1, 2, 3, 4) if rng.random() < 0.3)
     return wire.encode_event(Event(rng.uniform(0, 100), kind, "fuzz " * rng.randint(0, 20), rotors))
@@ -75,10 +78,12 @@ class FrameFuzzer:
             return bytes(good[:cut]) if rng.random() < 0.5 else bytes(good) + b"\0" * rng.randint(1, 64)
         if how == 3:
             return rng.randbytes(rng.randint(70_000, 200_000))  # far larger than any frame
-        if topic == "faults":  # rotor or effectiveness out of range
-            rotor, lam = (rng.choice((0, 5, 255)), rng.random()) if rng.random() < 0.5 else \
-                (rng.randint(1, 4), rng.choice((math.nan, -0.1, 1.5, math.inf)))
-            return bytes(good[:16]) + struct.pack("<Bd?", rotor, lam, True)
+        if topic == "faults":  # rotor, failure type or parameter out of range
+            rotor, kind, value = rng.choice((
+                (rng.choice((0, 5, 255)), int(MotorFailure.PARTIAL), rng.random()),
+                (rng.randint(1, 4), rng.choice((8, 99, 255)), 0.5),
+                (rng.randint(1, 4), int(MotorFailure.PARTIAL), rng.choice((math.nan, -0.1, 1.5, math.inf)))))
+            return wire.encode_fault_fields(rotor, kind, value, True)
         if topic == "events":  # the length field lies
             return bytes(good[:24]) + struct.pack("<H", rng.randint(0, 65535)) + bytes(good[26:])
         if how < 7 and len(good) >= 32:  # a non-finite or extreme number in the body

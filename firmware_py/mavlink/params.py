@@ -134,6 +134,14 @@ PARAMETERS: tuple[ParamSpec, ...] = (
               "signed are still checked); 1: on, only frames signed with the vehicle's key are accepted (PX4's 1 "
               "exempts USB, which fcsim does not have; PX4's 2 is fcsim's 1). fcsim sitl --signing-key sets it to 1.",
               ((0, "off"), (1, "on"))),
+    ParamSpec("SIM_MOT_EFF", _R, 0.5, 0.0, 1.0, "", "fcsim-specific. Effectiveness a motor keeps under "
+              "MAV_CMD_INJECT_FAILURE type WRONG (4): thrust and reaction torque scaled by it."),
+    ParamSpec("SIM_MOT_SLOW", _R, 4.0, 1.0, 100.0, "", "fcsim-specific. Factor on a motor's time constant under "
+              "failure type SLOW (5)."),
+    ParamSpec("SIM_MOT_DELAY", _I, 50, 0, 2000, "ms", "fcsim-specific. How late commands reach a motor under "
+              "failure type DELAYED (6)."),
+    ParamSpec("SIM_MOT_INT", _I, 100, 2, 10000, "ms", "fcsim-specific. Mean length of a motor's random cut-outs "
+              "under failure type INTERMITTENT (7); it runs 500 ms on average between them."),
 )
 _INDEX = {spec.name: i for i, spec in enumerate(PARAMETERS)}
 
