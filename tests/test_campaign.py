@@ -227,3 +227,18 @@ def test_a_climb_from_low_fails_as_soon_as_it_can_have_climbed_there() -> None:
     assert case.failure_time_s == 0.1
     plan = plan_flight(case, load_airframe("mueller2014"))
     assert plan.scenario.start_position[2] == pytest.approx(0.3)
+
+
+def test_a_value_listed_twice_is_one_group_of_the_summary() -> None:
+    """A choice listed twice (a weight when sampled, as envelope.toml does with scenario = cruise three times) is
+    one group of the per-axis survival, holding all of its cases."""
+    from fcsim.campaign.report import summarise
+
+    spec = parse_spec(spec_text(seed="seed = 3\nsamples = 3", rotors='rotors = ["4", "4", "2,4"]'))
+    rows = [{"case_id": f"c{i}", "rotors": rotors, "height_m": 1.5, "survived": i != 0, "outcome": "LANDED",
+             "detect_latency_s": math.nan, "max_deviation_m": 0.1, "false_alarms": 0}
+            for i, rotors in enumerate(["4", "4", "2,4"])]
+    summary = summarise(spec, rows, wall_s=1.0, flown=3, backend="test")
+    assert summary["per_axis"]["rotors"] == [
+        {"value": "4", "cases": 2, "survived": 1, "survival_rate": 0.5},
+        {"value": "2,4", "cases": 1, "survived": 1, "survival_rate": 1.0}]

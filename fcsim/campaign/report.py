@@ -24,16 +24,17 @@ NAN = float("nan")
 
 
 def groups(spec: Spec, axis: str, rows: list[dict]) -> tuple[list[str], list[int]]:
-    """(labels, the group index of each row) of a swept axis: its listed values in spec order, or BINS bins of its
-    range ("a..b")."""
+    """(labels, the group index of each row) of a swept axis: its distinct listed values in spec order, or BINS bins
+    of its range ("a..b")."""
     values = spec.axes[axis]
     if isinstance(values, Range):
         edges = np.linspace(values.low, values.high, BINS + 1)
         labels = [f"{_short(edges[i])}..{_short(edges[i + 1])}" for i in range(BINS)]
         index = [min(int(np.searchsorted(edges, float(r[axis]), side="right")) - 1, BINS - 1) for r in rows]
         return labels, [max(i, 0) for i in index]
-    position = {v: i for i, v in enumerate(values)}
-    return [_label(v) for v in values], [position.get(r[axis], 0) for r in rows]
+    distinct = list(dict.fromkeys(values))  # a value listed more than once (a weight when sampled) is one group
+    position = {v: i for i, v in enumerate(distinct)}
+    return [_label(v) for v in distinct], [position.get(r[axis], 0) for r in rows]
 
 
 def _short(x: float) -> str:
