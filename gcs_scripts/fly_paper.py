@@ -13,9 +13,11 @@ mass's world z, a few cm apart, which changes no step size), wait until it has h
     t0 + 25  NAV_LAND, then wait for the disarm
 
 Scores (gcs_scripts.scoring, i.e. fcsim.metrics.score on the telemetry): MSE3 over [t0, t0 + 25] at 100 Hz of
-|p_ref - p|^2, p_ref the step reference (hover point; +north at t0 + 8; low height at t0 + 16), telemetry
-interpolated linearly; per-axis MSE (x north, y west, z up), RMSE3, the largest distance from the hover point
-between the failure and the reposition (t0 + 1 .. t0 + 8), touchdown and disarm.
+|p_ref - p|^2, p_ref the step reference (hover point; +north at t0 + 8; low height at t0 + 16, each step at the
+vehicle time its command was sent: a script descheduled on a loaded machine sends late, and the reference moves
+with it, as the in-process scenario's reference moves with its commands), telemetry interpolated linearly;
+per-axis MSE (x north, y west, z up), RMSE3, the largest distance from the hover point between the failure and the
+reposition (t0 + 1 .. t0 + 8), touchdown and disarm.
 
 By default FD_ANNOUNCE is set to 1 for the flight (the failure is announced to the supervisor, the paper's
 assumption, as the in-process scenario does) and put back afterwards; --detect leaves it 0 so the supervisor
@@ -164,7 +166,7 @@ def _report(v: Vehicle, args: argparse.Namespace, t0: float, points, events: dic
     t = np.array([x.time_s for x in s])
     ned = np.array([(x.north_m, x.east_m, x.down_m) for x in s])
     vd = np.array([x.vd_m_s for x in s])
-    scores = score_telemetry(t, ned, [(t0, hover), (t0 + NORTH_AT_S, north), (t0 + LOW_AT_S, low)], t0,
+    scores = score_telemetry(t, ned, [(t0, hover), (events["north"], north), (events["low"], low)], t0,
                              t0 + LAND_AT_S)
     deviation = max_deviation(t, ned, hover, t0 + FAILURE_AT_S, t0 + NORTH_AT_S)
     td_time, td_speed = _touchdown(t, ned, vd, events["land"])

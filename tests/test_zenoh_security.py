@@ -114,20 +114,19 @@ def test_access_control_limits_each_role_to_its_own_keys(authenticated):
     observer = observer_session(n, creds, peers=("physics",))
     sessions += [fc, observer]
     watching = Inbox(observer, topics["sensors"])
-    time.sleep(1.5)  # declarations travel
-    for who, session in (("fc", fc), ("observer", observer)):
-        for t, k in topics.items():
-            session.put(k, f"{who}:{t}".encode())
-    physics.put(topics["sensors"], b"physics:sensors")
     got: dict[str, set[bytes]] = {t: set() for t in topics}
     watched: set[bytes] = set()
-    deadline = time.monotonic() + 5.0
-    while time.monotonic() < deadline and not (got["events"] and watched):
+    deadline = time.monotonic() + 60.0  # declarations travel: slowly on a loaded machine
+    while time.monotonic() < deadline and not (got["events"] and b"physics:sensors" in watched):
+        for who, session in (("fc", fc), ("observer", observer)):  # again, until the allowed ones arrive
+            for t, k in topics.items():
+                session.put(k, f"{who}:{t}".encode())
+        physics.put(topics["sensors"], b"physics:sensors")
+        time.sleep(0.25)
         for t, inbox in inboxes.items():
             got[t].update(inbox.drain())
         watched.update(watching.drain())
-        time.sleep(0.05)
-    time.sleep(0.2)
+    time.sleep(0.5)  # what is refused has had the time to arrive, were it let through
     for t, inbox in inboxes.items():
         got[t].update(inbox.drain())
     from_others = {t: {p for p in v if not p.startswith(b"physics:")} for t, v in got.items()}
