@@ -52,7 +52,7 @@ def inertia_uncertainty(rigid_sum, D_inv, error, out):
 
 
 @njit(cache=True)
-def _accumulate(sums, rigid, f_pred, measured, rigid_torque):
+def accumulate_tick(sums, rigid, f_pred, measured, rigid_torque):
     """Add one tick to the window's sums (rows: predicted thrust, measured thrust, -, ticks) and rigid torque."""
     for i in range(4):
         sums[0, i] += f_pred[i]
@@ -134,7 +134,23 @@ class EffectivenessEstimator:
         torque J alpha + w x J w (N m, body: an inertia error of MODEL_UNCERTAINTY of the window's mean, through
         D^-1, adds its square to R), rotors still carrying a propeller (a rotor no longer flown keeps its
         estimate). Returns whether the estimates moved (the tick closed a window)."""
-        _accumulate(self._sums, self._rigid, f_pred, measured, rigid_torque)
+        accumulate_tick(self._sums, self._rigid, f_pred, measured, rigid_torque)
+        return self.tick_accumulated(alive)
+
+    @property
+    def window_sums(self) -> np.ndarray:
+        """This window's sums (4, 4), as `update` keeps them: for a compiled caller that adds a tick with
+        accumulate_tick itself (then calls tick_accumulated)."""
+        return self._sums
+
+    @property
+    def window_rigid(self) -> np.ndarray:
+        """This window's summed rigid-body torque (3,), N m, body: see window_sums."""
+        return self._rigid
+
+    def tick_accumulated(self, alive: np.ndarray) -> bool:
+        """The rest of `update` after accumulate_tick added the tick to window_sums and window_rigid: count it and,
+        if it closes the window, update the filters. Returns whether the estimates moved."""
         self._ticks += 1
         if self._ticks < WINDOW:
             return False

@@ -31,7 +31,7 @@ import numpy as np
 from numba import njit
 
 from firmware_py.airframe import Airframe
-from firmware_py.effectiveness import EffectivenessEstimator, inertia_uncertainty
+from firmware_py.effectiveness import EffectivenessEstimator, accumulate_tick, inertia_uncertainty
 
 LOST_FRACTION = 0.8  # missing thrust / predicted thrust, over the window, above which a rotor is lost
 CUT_FRACTION = 0.2  # ESC thrust / commanded thrust, over the window, below which a motor has cut out
@@ -148,6 +148,19 @@ def _residual_step(rate, prev_rate, specific_force, f_pred, f_cmd, alive, J, D, 
     return found
 
 
+@njit(cache=True)
+def _judged_tick(speeds, prev_speeds, kt, rate, prev_rate, specific_force, f_pred, f_cmd, alive, J, D, D_inv, k, raw,
+                 rigid, measured, ring, cursor, floor, sums, rigid_sums):
+    """A judged tick in one compiled call: _rotor_thrust, _residual_step, then the estimator's accumulate_tick into
+    its window sums `sums` and `rigid_sums` (the same arithmetic, in the same order, as the three called one after
+    the other). Returns _judge's bit mask."""
+    _rotor_thrust(f_pred, speeds, prev_speeds, kt)
+    found = _residual_step(rate, prev_rate, specific_force, f_pred, f_cmd, alive, J, D, D_inv, k, raw, rigid, measured,
+                           ring, cursor, floor)
+    accumulate_tick(sums, rigid_sums, f_pred, measured, rigid)
+    return found
+
+
 _NONE_FOUND: frozenset[int] = frozenset()
 
 
@@ -174,6 +187,7 @@ class FailureDetector:
         self._constants = np.array([dt, a.propeller_inertia_zz_kg_m2, a.thrust_coefficient_n_s2, a.yaw_drag_n_m_s,
                                     a.mass_kg])
         self._floor_n = MIN_THRUST_N_FRACTION * a.thrust_max_n
+        self._kt = a.thrust_coefficient_n_s2
         self._known_lost: frozenset[int] = frozenset()
         self._alive = np.ones(4, dtype=bool)
         self.estimator = EffectivenessEstimator(dt, self.D_inv)
@@ -211,14 +225,16 @@ class FailureDetector:
         newly found lost."""
         found = 0
         self.judged = False
-        _rotor_thrust(self.f_pred, rotor_speed, self._prev_speeds, self.a.thrust_coefficient_n_s2)
         if judging and self._have_prev:
             alive = self._alive_mask(known_lost)
-            found = _residual_step(rate, self._prev_rate, specific_force, self.f_pred, self.f_cmd, alive, self.J,
-                                   self.D, self.D_inv, self._constants, self._raw, self._rigid, self._measured,
-                                   self._ring, self._cursor, self._floor_n)
-            self.judged = self.estimator.update(self.f_pred, self._measured, self._rigid, alive)
+            est = self.estimator
+            found = _judged_tick(rotor_speed, self._prev_speeds, self._kt, rate, self._prev_rate, specific_force,
+                                 self.f_pred, self.f_cmd, alive, self.J, self.D, self.D_inv, self._constants,
+                                 self._raw, self._rigid, self._measured, self._ring, self._cursor, self._floor_n,
+                                 est.window_sums, est.window_rigid)
+            self.judged = est.tick_accumulated(alive)
         else:
+            _rotor_thrust(self.f_pred, rotor_speed, self._prev_speeds, self._kt)
             if not judging:
                 self._cursor[:] = 0
             self._prev_rate[:] = rate

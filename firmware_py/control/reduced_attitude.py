@@ -288,6 +288,9 @@ class ReducedAttitudeController:
             _SCHEDULES[key] = (spin_up, flight)
         self.spin_up, self.flight = _SCHEDULES[key]
         self.lag = math.exp(-dt / airframe.motor_time_constant_s)
+        # Per-tick constants, computed once (the same values _control computed every tick).
+        self._max_step_rad = t.max_tilt_rate_rad_s * dt  # the commanded direction's largest turn in a tick, rad
+        self._limits_n = (airframe.thrust_min_n, airframe.thrust_max_n)  # a running rotor's thrust range, N
         self.reset()
 
     def reset(self) -> None:
@@ -415,28 +418,27 @@ class ReducedAttitudeController:
 
     def _control(self, family: Family, R: np.ndarray, rate: np.ndarray, force_world: np.ndarray) -> np.ndarray:
         t = self.tuning
-        a = self.airframe
+        lo, hi = self._limits_n
         spin = abs(float(rate[2]))
         point = family.nearest(spin)
         has_previous = self._n_cmd is not None  # without one, any array stands in (numba types it, never reads it)
         previous = self._n_cmd if has_previous else force_world
         opposite = self._opposite if len(family.running) == 3 else -1
+        pair_a, pair_b = self._pair
         if self.kind == "lqi":
             self._n_cmd, self.n_body, cmd, self.saturated = _lqi_step(
-                R, rate, force_world, previous, has_previous, t.max_tilt_rad, t.max_tilt_rate_rad_s * self.dt,
+                R, rate, force_world, previous, has_previous, t.max_tilt_rad, self._max_step_rad,
                 t.min_axis_z, point.s_bar, point.thrust_bar, self.f_est, family.running, self.z, point.K_neg,
-                self.u, family.T, self._pair[0], self._pair[1], opposite, a.thrust_min_n, a.thrust_max_n,
-                family.integrated_array, self.dt, self.lag)
+                self.u, family.T, pair_a, pair_b, opposite, lo, hi, family.integrated_array, self.dt, self.lag)
             return cmd
         self._n_cmd, x, self.n_body, f_nom = _observe(
-            R, rate, force_world, previous, has_previous, t.max_tilt_rad, t.max_tilt_rate_rad_s * self.dt,
+            R, rate, force_world, previous, has_previous, t.max_tilt_rad, self._max_step_rad,
             t.min_axis_z, point.s_bar, point.thrust_bar, self.f_est, family.running, self.z)
         if self._tick % t.mpc_period_ticks == 0:
             lower, upper = self._input_bounds(f_nom, opposite, family.T.shape[1])
             self.u = family.nearest_mpc(spin).mpc.solve(x, lower, upper)
-        cmd, self.saturated = _actuate(f_nom, self.u, family.T, self._pair[0], self._pair[1], opposite,
-                                       a.thrust_min_n, a.thrust_max_n, x, self.z, family.integrated_array,
-                                       self.dt, self.f_est, self.lag)
+        cmd, self.saturated = _actuate(f_nom, self.u, family.T, pair_a, pair_b, opposite, lo, hi, x, self.z,
+                                       family.integrated_array, self.dt, self.f_est, self.lag)
         return cmd
 
 

@@ -18,6 +18,7 @@ the failure detector reads the measured thrust with it.
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from firmware_py.airframe import Airframe
 
@@ -26,12 +27,22 @@ LIMITS = (0.6, 1.6)  # eta is kept within (a vehicle 67 % heavier .. 37 % lighte
 MIN_THRUST_FRACTION = 0.3  # judge only while the rotors are predicted to give this share of the model's weight
 
 
+@njit(cache=True)
+def _esc_thrusts(kt, speeds, out):
+    """k_T Omega_i^2 (N, into `out`) of the ESC speeds (rad/s): kt * np.square(speeds), element by element."""
+    for i in range(4):
+        out[i] = kt * (speeds[i] * speeds[i])
+
+
 class ThrustEfficiency:
     def __init__(self, airframe: Airframe, dt: float) -> None:
         self.airframe = airframe
         self.value = 1.0
         self._blend = dt / (TIME_CONSTANT_S + dt)
         self._floor_n = MIN_THRUST_FRACTION * airframe.weight_n
+        self._kt = airframe.thrust_coefficient_n_s2
+        self._mass_kg = airframe.mass_kg
+        self._thrusts = np.zeros(4)  # this tick's k_T Omega^2, N (kept: no array made per tick)
 
     def update(self, specific_force_z_m_s2: float, rotor_speed_rad_s: np.ndarray, allocation: np.ndarray,
                judging: bool) -> None:
@@ -40,10 +51,11 @@ class ThrustEfficiency:
         (when judging)."""
         if not judging:
             return
-        kt = self.airframe.thrust_coefficient_n_s2
-        total = float(np.dot(kt * np.square(rotor_speed_rad_s), allocation))
+        thrusts = self._thrusts
+        _esc_thrusts(self._kt, rotor_speed_rad_s, thrusts)
+        total = float(np.dot(thrusts, allocation))
         if total < self._floor_n:
             return
-        ratio = specific_force_z_m_s2 * self.airframe.mass_kg / total
+        ratio = specific_force_z_m_s2 * self._mass_kg / total
         value = self.value + self._blend * (ratio - self.value)
         self.value = min(max(value, LIMITS[0]), LIMITS[1])
