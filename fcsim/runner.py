@@ -107,13 +107,15 @@ class ScenarioWorld:
     def after_tick(self, t: float, act: ActuatorFrame, last: bool) -> bool:
         """Log the tick, decide whether the run ends; if not, advance the physics by one controller period.
         Returns True when the run is over."""
+        sim = self.sim
         if self.record:
-            sim = self.sim
-            fill_log_row(self.log.next_row(), t, sim.state, self.reference, sim.effectiveness,
-                         sim.airframe.thrust_scale, act.thrust_cmd_n, act.n_body, act.n_bar, act.configuration,
-                         act.effectiveness)
+            checks = log_row_and_checks(self.log.next_row(), t, sim.state, self.reference, sim.effectiveness,
+                                        sim.airframe.thrust_scale, act.thrust_cmd_n, act.n_body, act.n_bar,
+                                        act.configuration, act.effectiveness)
+        else:
+            checks = state_checks(sim.state)
         self._flown = self._flown or act.flying
-        verdict = _verdict(self.sim, act, self.scenario, self._flown)
+        verdict = _verdict(sim, act, self.scenario, self._flown, checks)
         if verdict is RunOutcome.LANDED:
             # Keep simulating (rotors stopped) for the settle period: the log then shows the vehicle coming to
             # rest, and a drop after an early disarm still shows up as a touchdown (or a crash).
@@ -211,6 +213,15 @@ def fill_log_row(row: np.ndarray, t: float, state: np.ndarray, ref: np.ndarray, 
 
 
 @njit(cache=True)
+def log_row_and_checks(row: np.ndarray, t: float, state: np.ndarray, ref: np.ndarray, lam: np.ndarray,
+                       thrust_scale: float, cmd: np.ndarray, n_body: np.ndarray, n_bar: np.ndarray,
+                       configuration: int, lam_hat: np.ndarray) -> tuple[bool, bool]:
+    """fill_log_row, then state_checks of the same state, in one compiled call (a tick's log row and verdict)."""
+    fill_log_row(row, t, state, ref, lam, thrust_scale, cmd, n_body, n_bar, configuration, lam_hat)
+    return state_checks(state)
+
+
+@njit(cache=True)
 def state_checks(s: np.ndarray) -> tuple[bool, bool]:
     """(diverged, outside the flight area) of a simulator state (layout of fcsim.physics.dynamics).
 
@@ -226,9 +237,10 @@ def state_checks(s: np.ndarray) -> tuple[bool, bool]:
     return not math.isfinite(total), outside
 
 
-def _verdict(sim: Simulator, act: ActuatorFrame, scenario: Scenario, flown: bool) -> RunOutcome | None:
-    """How the run ends at this tick, if it does."""
-    diverged, outside = state_checks(sim.state)
+def _verdict(sim: Simulator, act: ActuatorFrame, scenario: Scenario, flown: bool,
+             checks: tuple[bool, bool]) -> RunOutcome | None:
+    """How the run ends at this tick, if it does; checks: state_checks(sim.state)."""
+    diverged, outside = checks
     if diverged:
         return RunOutcome.DIVERGED
     if outside:

@@ -28,6 +28,7 @@ from firmware_py.control.attitude import (
     desired_rotation,
     limit_tilt,
     quat_to_matrix,
+    quat_to_matrix_into,
     yaw_of,
 )
 from firmware_py.control.hover import HoverError
@@ -112,6 +113,7 @@ class FlightController:
         self.health = RotorHealth(lost_below, self.dt * WINDOW)
         self._judged: SensorFrame | None = None  # the last answer's sensor frame, for after_answer's detector
         self._scheduled_rate: float | None = None  # the last answer's spin rate (rad/s), for its schedule
+        self._R = np.eye(3)  # the body -> world rotation of the tick being answered (filled in place)
 
     def prepare(self) -> None:
         """Design the reduced-attitude controllers of every survivable failure now (boot time) and keep them, so a
@@ -259,7 +261,8 @@ class FlightController:
             return self._output(sensor.seq, np.full(4, self.airframe.thrust_min_n), armed=True)
 
         self._judged = sensor
-        R = quat_to_matrix(sensor.attitude)
+        R = self._R  # this tick's attitude; the controllers read it within the tick and keep none of it
+        quat_to_matrix_into(sensor.attitude, R)
         attitude_target = cmdr.attitude_target
         if attitude_target is None:
             self.position.limit_speed(cmdr.speed_limit_m_s())

@@ -9,7 +9,10 @@ import numpy as np
 
 from fcsim.flightlog import COLUMNS, INDEX, FlightLog
 from fcsim.physics import dynamics as dyn
-from fcsim.runner import FLIGHT_AREA_M, fill_log_row, state_checks
+from fcsim.physics.environment import TYPICAL_NOISE
+from fcsim.physics.simulator import Simulator
+from fcsim.runner import FLIGHT_AREA_M, fill_log_row, log_row_and_checks, state_checks
+from firmware_py.airframe import load_airframe
 
 
 def _plain_checks(s: np.ndarray) -> tuple[bool, bool]:
@@ -52,3 +55,29 @@ def test_fill_log_row_writes_the_named_columns_in_place() -> None:
     assert (row["n_z"], row["nbar_x"], row["config"]) == (0.3, 0.4, 2.0)
     assert [row[f"lamhat{i}"] for i in range(1, 5)] == [0.9, 0.8, 0.7, 0.6]
     assert not log.data[:-1, INDEX["t"]].any()
+
+
+def test_sensor_frame_is_the_sensor_readings_laid_out_as_readings() -> None:
+    """Simulator.sensor_frame writes dyn.READINGS' slices out: its fields are those of sensor_readings."""
+    a, b = (Simulator(load_airframe("mueller2014"), seed=3, noise=TYPICAL_NOISE) for _ in range(2))
+    frame = a.sensor_frame(0)
+    readings = b.sensor_readings()
+    fields = (frame.position_m, frame.velocity_m_s, frame.attitude, frame.angular_rate_rad_s,
+              frame.specific_force_m_s2, frame.rotor_speed_rad_s)
+    for got, part in zip(fields, dyn.READINGS, strict=True):
+        np.testing.assert_array_equal(got, readings[part])
+    assert frame.time_s == a.time_s
+
+
+def test_log_row_and_checks_is_fill_log_row_then_state_checks() -> None:
+    rng = np.random.default_rng(5)
+    for bad in (None, math.inf, 60.0):
+        state = rng.normal(size=dyn.STATE_SIZE)
+        if bad is not None:
+            state[1] = bad
+        args = (1.5, state, np.array([7.0, 8.0, 9.0]), rng.random(4), 0.5, rng.random(4), rng.random(3),
+                rng.random(3), 2, rng.random(4))
+        one, two = FlightLog(), FlightLog()
+        fill_log_row(one.next_row(), *args)
+        assert log_row_and_checks(two.next_row(), *args) == state_checks(state)
+        np.testing.assert_array_equal(one.data, two.data)

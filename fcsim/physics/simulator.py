@@ -201,8 +201,12 @@ class Simulator:
         return self.truth_readings()[dyn.READINGS[4]]
 
     def sensor_frame(self, seq: int) -> SensorFrame:
-        """Noisy measurements of the current state (the flight controller's only view of it)."""
-        return SensorFrame(seq, self.time_s, *_fields(self.sensor_readings()))
+        """Noisy measurements of the current state (the flight controller's only view of it): sensor_readings,
+        as views (called directly: this runs every tick)."""
+        r = dyn.sensor_readings(self.state, self.effectiveness, self.params, self._wind,
+                                self._sensor_draws.next() if self._noisy else _NO_DRAWS, self._sigma)
+        # The slices of dyn.READINGS, written out (a test checks they agree).
+        return SensorFrame(seq, self.steps * self.dt, r[0:3], r[3:6], r[6:10], r[10:13], r[13:16], r[16:20])
 
     def truth_frame(self, seq: int) -> TruthFrame:
         """The current state without sensor noise (the sensor frame's readings with zero noise): position,

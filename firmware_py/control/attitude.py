@@ -34,8 +34,15 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 @njit(cache=True)
 def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     """Body->world rotation matrix of a unit quaternion (w, x, y, z)."""
-    w, x, y, z = q[0], q[1], q[2], q[3]
     R = np.empty((3, 3))
+    quat_to_matrix_into(q, R)
+    return R
+
+
+@njit(cache=True)
+def quat_to_matrix_into(q: np.ndarray, R: np.ndarray) -> None:
+    """quat_to_matrix written into R (3, 3) in place: a caller keeping one matrix makes no array per tick."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
     R[0, 0] = 1 - 2 * (y * y + z * z)
     R[0, 1] = 2 * (x * y - w * z)
     R[0, 2] = 2 * (x * z + w * y)
@@ -45,7 +52,6 @@ def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     R[2, 0] = 2 * (x * z - w * y)
     R[2, 1] = 2 * (y * z + w * x)
     R[2, 2] = 1 - 2 * (x * x + y * y)
-    return R
 
 
 def yaw_of(R: np.ndarray) -> float:
