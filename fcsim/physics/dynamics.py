@@ -143,16 +143,18 @@ def derivative(
             omega_sum += s * math.sqrt(max(thrust[i], 0.0) / k[K_KT])
     hz = k[K_IPZZ] * omega_sum
 
-    force = np.zeros(3)
-    for j in range(3):
-        force[j] = R[j, 2] * total - k[K_DRAG] * (x[3 + j] - wind[j])
-    force[2] -= m * k[K_GRAVITY]
+    # Force (N, world) and torque (N m, body) as scalars: no arrays allocated in the RK4's inner calls (the same
+    # operations, in the same order, as on arrays).
+    drag = k[K_DRAG]
+    fx = R[0, 2] * total - drag * (x[3] - wind[0])
+    fy = R[1, 2] * total - drag * (x[4] - wind[1])
+    fz = R[2, 2] * total - drag * (x[5] - wind[2])
+    fz -= m * k[K_GRAVITY]
 
-    tau = np.zeros(3)
     # Thrust acts at the rotors, r_i - c about the centre of mass c: tau_xy = sum (r_i - c) x F_i e3.
-    tau[0] = ell * (f2 - f4) - k[K_CG + 1] * total
-    tau[1] = ell * (f3 - f1) + k[K_CG] * total
-    tau[2] = kd * (f1 - f2 + f3 - f4) - k[K_GAMMA] * wz
+    tx = ell * (f2 - f4) - k[K_CG + 1] * total
+    ty = ell * (f3 - f1) + k[K_CG] * total
+    tz = kd * (f1 - f2 + f3 - f4) - k[K_GAMMA] * wz
 
     # Ground contact: spring-damper feet with regularised Coulomb friction.
     for i in range(4):
@@ -163,26 +165,31 @@ def derivative(
             cx = wy * rb[2] - wz * rb[1]
             cy = wz * rb[0] - wx * rb[2]
             cz = wx * rb[1] - wy * rb[0]
-            fv = np.empty(3)
-            for j in range(3):
-                fv[j] = x[3 + j] + R[j, 0] * cx + R[j, 1] * cy + R[j, 2] * cz
-            normal = k[K_GROUND_K] * depth - k[K_GROUND_C] * fv[2]
+            fv0 = x[3] + R[0, 0] * cx + R[0, 1] * cy + R[0, 2] * cz
+            fv1 = x[4] + R[1, 0] * cx + R[1, 1] * cy + R[1, 2] * cz
+            fv2 = x[5] + R[2, 0] * cx + R[2, 1] * cy + R[2, 2] * cz
+            normal = k[K_GROUND_K] * depth - k[K_GROUND_C] * fv2
             if normal > 0.0:
-                slip = math.sqrt(fv[0] * fv[0] + fv[1] * fv[1] + FRICTION_SMOOTHING_M_S**2)
-                fw = np.array([-k[K_MU] * normal * fv[0] / slip, -k[K_MU] * normal * fv[1] / slip, normal])
-                for j in range(3):
-                    force[j] += fw[j]
+                slip = math.sqrt(fv0 * fv0 + fv1 * fv1 + FRICTION_SMOOTHING_M_S**2)
+                fw0 = -k[K_MU] * normal * fv0 / slip
+                fw1 = -k[K_MU] * normal * fv1 / slip
+                fw2 = normal
+                fx += fw0
+                fy += fw1
+                fz += fw2
                 # torque in body axes: rb x (R^T fw)
-                fb = np.empty(3)
-                for j in range(3):
-                    fb[j] = R[0, j] * fw[0] + R[1, j] * fw[1] + R[2, j] * fw[2]
-                tau[0] += rb[1] * fb[2] - rb[2] * fb[1]
-                tau[1] += rb[2] * fb[0] - rb[0] * fb[2]
-                tau[2] += rb[0] * fb[1] - rb[1] * fb[0]
+                fb0 = R[0, 0] * fw0 + R[1, 0] * fw1 + R[2, 0] * fw2
+                fb1 = R[0, 1] * fw0 + R[1, 1] * fw1 + R[2, 1] * fw2
+                fb2 = R[0, 2] * fw0 + R[1, 2] * fw1 + R[2, 2] * fw2
+                tx += rb[1] * fb2 - rb[2] * fb1
+                ty += rb[2] * fb0 - rb[0] * fb2
+                tz += rb[0] * fb1 - rb[1] * fb0
 
     for j in range(3):
         dx[j] = x[3 + j]
-        dx[3 + j] = force[j] / m
+    dx[3] = fx / m
+    dx[4] = fy / m
+    dx[5] = fz / m
 
     # Quaternion kinematics: qd = 0.5 q (x) (0, w)
     qw, qx, qy, qz = q[0], q[1], q[2], q[3]
@@ -197,9 +204,9 @@ def derivative(
     hx = inertia[0] * wx + inertia[1] * wy + inertia[2] * wz
     hy = inertia[3] * wx + inertia[4] * wy + inertia[5] * wz
     hzz = inertia[6] * wx + inertia[7] * wy + inertia[8] * wz + hz
-    rhs0 = tau[0] - (wy * hzz - wz * hy)
-    rhs1 = tau[1] - (wz * hx - wx * hzz)
-    rhs2 = tau[2] - (wx * hy - wy * hx)
+    rhs0 = tx - (wy * hzz - wz * hy)
+    rhs1 = ty - (wz * hx - wx * hzz)
+    rhs2 = tz - (wx * hy - wy * hx)
     dx[10] = inv[0] * rhs0 + inv[1] * rhs1 + inv[2] * rhs2
     dx[11] = inv[3] * rhs0 + inv[4] * rhs1 + inv[5] * rhs2
     dx[12] = inv[6] * rhs0 + inv[7] * rhs1 + inv[8] * rhs2
