@@ -177,8 +177,9 @@ def run_scenario(
         script.apply_due(fc, t)
         act = fc.answer(world.sim.sensor_frame(k))
         # The events of the last tick's follow-up and of this answer, as the SITL physics collects them with it.
-        world.add_controller_events(fc.events)
-        fc.events.clear()
+        if fc.events:
+            world.add_controller_events(fc.events)
+            fc.events.clear()
         if progress is not None and k % 500 == 0:
             progress(k / ticks)
         if world.after_tick(t, act, last=k == ticks):

@@ -299,18 +299,19 @@ class FlightController:
             # Also after a failure, once known: the lost rotors are then stopped and the ratio is the
             # vehicle's again (the few ticks before a detection barely move a 0.5 s estimate).
             flown = self.supervisor.configuration is not Configuration.UNCONTROLLABLE
+            judging = clear and flown
             self.efficiency.update(float(sensor.specific_force_m_s2[2]), sensor.rotor_speed_rad_s,
-                                   self.health.allocation, clear and flown)
+                                   self.health.allocation, judging)
             if self.detector is not None:
                 self.detector.set_thrust_efficiency(self.efficiency.value)
-                self._detect(sensor)
+                self._detect(sensor, judging)
         if self.detector is not None:
             self.detector.command(self.last_command)
 
-    def _detect(self, sensor: SensorFrame) -> None:
-        s, sup = self.settings, self.supervisor
-        judging = (sup.configuration is not Configuration.UNCONTROLLABLE
-                   and sensor.position_m[2] > self.commander.ground_z_m + s.detection_min_height_m)
+    def _detect(self, sensor: SensorFrame, judging: bool) -> None:
+        """The failure detector's judgement of a tick's sensor frame; judging: flown (not UNCONTROLLABLE) and
+        clear of the ground (detection_min_height_m above it), as after_answer found."""
+        sup = self.supervisor
         det = self.detector
         found = det.update(sensor.angular_rate_rad_s, sensor.specific_force_m_s2, sensor.rotor_speed_rad_s, sup.failed,
                            judging)
@@ -406,6 +407,8 @@ class FlightController:
 
     def _output(self, seq: int, thrust: np.ndarray, armed: bool) -> ActuatorFrame:
         self.last_command = thrust
-        return ActuatorFrame(seq, thrust, armed, self.commander.flying, self.commander.mode.code,
-                             int(self.supervisor.configuration), self.n_body, self.n_bar,
-                             self.effectiveness_estimate.copy())
+        det = self.detector
+        estimate = det.estimator.lam if det is not None else self.effectiveness_estimate  # as the property
+        cmdr = self.commander
+        return ActuatorFrame(seq, thrust, armed, cmdr.flying, cmdr.mode.code, int(self.supervisor.configuration),
+                             self.n_body, self.n_bar, estimate.copy())
