@@ -122,7 +122,17 @@ def derivative(
     """
     dx = np.zeros(STATE_SIZE)
     q = x[6:10]
-    R = rotation_matrix(q)
+    # rotation_matrix(q) as nine scalars (no array in the RK4's inner calls): the same expressions.
+    qw, qx, qy, qz = q[0], q[1], q[2], q[3]
+    r00 = 1 - 2 * (qy * qy + qz * qz)
+    r01 = 2 * (qx * qy - qw * qz)
+    r02 = 2 * (qx * qz + qw * qy)
+    r10 = 2 * (qx * qy + qw * qz)
+    r11 = 1 - 2 * (qx * qx + qz * qz)
+    r12 = 2 * (qy * qz - qw * qx)
+    r20 = 2 * (qx * qz - qw * qy)
+    r21 = 2 * (qy * qz + qw * qx)
+    r22 = 1 - 2 * (qx * qx + qy * qy)
     wx, wy, wz = x[10], x[11], x[12]
     m = k[K_MASS]
     ell = k[K_ARM]
@@ -146,9 +156,9 @@ def derivative(
     # Force (N, world) and torque (N m, body) as scalars: no arrays allocated in the RK4's inner calls (the same
     # operations, in the same order, as on arrays).
     drag = k[K_DRAG]
-    fx = R[0, 2] * total - drag * (x[3] - wind[0])
-    fy = R[1, 2] * total - drag * (x[4] - wind[1])
-    fz = R[2, 2] * total - drag * (x[5] - wind[2])
+    fx = r02 * total - drag * (x[3] - wind[0])
+    fy = r12 * total - drag * (x[4] - wind[1])
+    fz = r22 * total - drag * (x[5] - wind[2])
     fz -= m * k[K_GRAVITY]
 
     # Thrust acts at the rotors, r_i - c about the centre of mass c: tau_xy = sum (r_i - c) x F_i e3.
@@ -159,15 +169,15 @@ def derivative(
     # Ground contact: spring-damper feet with regularised Coulomb friction.
     for i in range(4):
         rb = foot_position_body(i, k)
-        depth = -(x[2] + R[2, 0] * rb[0] + R[2, 1] * rb[1] + R[2, 2] * rb[2])
+        depth = -(x[2] + r20 * rb[0] + r21 * rb[1] + r22 * rb[2])
         if depth > 0.0:
             # foot velocity in world: v + R (w x rb)
             cx = wy * rb[2] - wz * rb[1]
             cy = wz * rb[0] - wx * rb[2]
             cz = wx * rb[1] - wy * rb[0]
-            fv0 = x[3] + R[0, 0] * cx + R[0, 1] * cy + R[0, 2] * cz
-            fv1 = x[4] + R[1, 0] * cx + R[1, 1] * cy + R[1, 2] * cz
-            fv2 = x[5] + R[2, 0] * cx + R[2, 1] * cy + R[2, 2] * cz
+            fv0 = x[3] + r00 * cx + r01 * cy + r02 * cz
+            fv1 = x[4] + r10 * cx + r11 * cy + r12 * cz
+            fv2 = x[5] + r20 * cx + r21 * cy + r22 * cz
             normal = k[K_GROUND_K] * depth - k[K_GROUND_C] * fv2
             if normal > 0.0:
                 slip = math.sqrt(fv0 * fv0 + fv1 * fv1 + FRICTION_SMOOTHING_M_S**2)
@@ -178,9 +188,9 @@ def derivative(
                 fy += fw1
                 fz += fw2
                 # torque in body axes: rb x (R^T fw)
-                fb0 = R[0, 0] * fw0 + R[1, 0] * fw1 + R[2, 0] * fw2
-                fb1 = R[0, 1] * fw0 + R[1, 1] * fw1 + R[2, 1] * fw2
-                fb2 = R[0, 2] * fw0 + R[1, 2] * fw1 + R[2, 2] * fw2
+                fb0 = r00 * fw0 + r10 * fw1 + r20 * fw2
+                fb1 = r01 * fw0 + r11 * fw1 + r21 * fw2
+                fb2 = r02 * fw0 + r12 * fw1 + r22 * fw2
                 tx += rb[1] * fb2 - rb[2] * fb1
                 ty += rb[2] * fb0 - rb[0] * fb2
                 tz += rb[0] * fb1 - rb[1] * fb0
@@ -192,7 +202,6 @@ def derivative(
     dx[5] = fz / m
 
     # Quaternion kinematics: qd = 0.5 q (x) (0, w)
-    qw, qx, qy, qz = q[0], q[1], q[2], q[3]
     dx[6] = 0.5 * (-qx * wx - qy * wy - qz * wz)
     dx[7] = 0.5 * (qw * wx + qy * wz - qz * wy)
     dx[8] = 0.5 * (qw * wy - qx * wz + qz * wx)
