@@ -80,6 +80,13 @@ class FlightLog:
     def append(self, row: np.ndarray) -> None:
         self.next_row()[:] = row
 
+    def reserve(self, rows: int) -> None:
+        """Make room for `rows` rows in all, so a flight of known length never grows the array."""
+        if rows > self._data.shape[0]:
+            data = np.zeros((rows, self._data.shape[1]))
+            data[: self._rows] = self._data[: self._rows]
+            self._data = data
+
     def next_row(self) -> np.ndarray:
         """Append a row and return it (a view, zeros until written): lets a caller fill the row in place."""
         if self._rows == self._data.shape[0]:

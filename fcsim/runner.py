@@ -75,6 +75,8 @@ class ScenarioWorld:
             self.reference[:] = scenario.start_position
         self.log = FlightLog(metadata={"scenario": scenario.name, "vehicle": airframe.name,
                                        "controller": controller, "seed": seed, "description": scenario.description})
+        if math.isfinite(scenario.duration_s):  # a row a tick (at most 2^16 reserved: a long run grows as ever)
+            self.log.reserve(min(int(round(scenario.duration_s / CONTROL_PERIOD_S)) + 1, 1 << 16))
         self._pending = sorted(scenario.actions, key=lambda a: a.time_s)
         self._flown = False
         self._disarmed_at: float | None = None

@@ -81,3 +81,14 @@ def test_log_row_and_checks_is_fill_log_row_then_state_checks() -> None:
         fill_log_row(one.next_row(), *args)
         assert log_row_and_checks(two.next_row(), *args) == state_checks(state)
         np.testing.assert_array_equal(one.data, two.data)
+
+
+def test_reserve_keeps_the_rows_and_makes_room() -> None:
+    log = FlightLog()
+    for i in range(3):
+        log.next_row()[:] = i
+    log.reserve(5000)
+    assert len(log) == 3 and log._data.shape[0] == 5000
+    np.testing.assert_array_equal(log.data[:, 0], [0.0, 1.0, 2.0])
+    log.reserve(10)  # never shrinks
+    assert log._data.shape[0] == 5000
