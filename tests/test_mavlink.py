@@ -262,6 +262,7 @@ def test_offboard_attitude_target_then_position_setpoints_then_its_loss():
         v.arm()
         v.takeoff(1.5)
         v.wait_height(1.5, 0.1, 30)
+        v.wait(lambda: v.mode != "TAKEOFF", 30.0, "the take-off to end")  # OFFBOARD is entered from a hold
 
         def attitude(q: list[float], thrust: float = hover) -> None:
             v.conn.mav.set_attitude_target_send(0, v.sysid, 1, 0b111, q, 0, 0, 0, thrust)  # body rates ignored
