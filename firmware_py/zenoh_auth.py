@@ -56,6 +56,10 @@ class CredentialError(RuntimeError):
     """Credentials missing, unreadable or not private (the message says which and where)."""
 
 
+class CredentialsMissing(CredentialError):
+    """No credentials (yet) in the directory: the launcher may still be making them."""
+
+
 @dataclass(frozen=True)
 class Credentials:
     directory: Path
@@ -101,7 +105,7 @@ def load(directory: Path) -> Credentials:
         _check_private(path)
         doc = json.loads(path.read_text())
     except FileNotFoundError:
-        raise CredentialError(f"no zenoh credentials in {directory} (fcsim sitl makes them per instance; for "
+        raise CredentialsMissing(f"no zenoh credentials in {directory} (fcsim sitl makes them per instance; for "
                               "processes started by hand: python -m fcsim.sitl.credentials DIR)") from None
     except (OSError, ValueError) as exc:
         raise CredentialError(f"cannot read the zenoh credentials {path}: {exc}") from None

@@ -24,10 +24,17 @@ def health(instance: int, timeout_s: float = 2.0) -> subprocess.CompletedProcess
 
 
 def test_health_turns_unhealthy_when_the_physics_dies_and_the_launcher_waits(tmp_path):
+    """The probe starts before the instance, as the image build's warm-up (docker/warm-cache.sh) starts it beside
+    `fcsim sitl`: it waits for the credentials the launcher makes, then for the frames."""
     n = free_instance()
     assert not instance_pids(n)
+    early = subprocess.Popen([sys.executable, "-m", "fcsim.cli", "health", "--instance", str(n), "--timeout", "120"],
+                             cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     proc, out, err = launch_sitl(n, tmp_path, "--after-failure", "wait", "--no-mavlink")
     try:
+        first, problems = early.communicate(timeout=150)
+        assert early.returncode == 0, first + problems
+        assert f"fcsim instance {n}: healthy" in first
         wait_sitl_up(proc, out, err)
         wait_exchanging(n)
         ok = health(n)
@@ -51,9 +58,10 @@ def test_health_turns_unhealthy_when_the_physics_dies_and_the_launcher_waits(tmp
         code = proc.wait(10)
         stop_s = time.monotonic() - sent
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+        for started in (early, proc):
+            if started.poll() is None:
+                started.kill()
+                started.wait()
     print(f"SIGTERM after the failure: exit {code} after {stop_s:.2f} s")
     assert code == 1  # the failure is remembered: a clean stop of a healthy service is 0
     assert stop_s < 5.0

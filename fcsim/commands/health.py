@@ -12,8 +12,10 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from pathlib import Path
 
 from fcsim.commands.common import CommandError, env_default
+from firmware_py.zenoh_auth import Credentials, CredentialsMissing, default_directory, load
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -28,21 +30,32 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(run=run)
 
 
+def await_credentials(directory: Path, deadline: float) -> Credentials:
+    """The credentials in `directory`, waiting until `deadline` (time.monotonic(), s) for them to appear: a probe
+    started beside `fcsim sitl` (an image build, a container's first health check) may look before the launcher
+    has made them. CredentialsMissing after the deadline; any other CredentialError at once."""
+    while True:
+        try:
+            return load(directory)
+        except CredentialsMissing:
+            if time.monotonic() >= deadline:
+                raise
+            time.sleep(0.05)
+
+
 def probe(instance: int, timeout_s: float, credentials: str | None = None) -> dict[str, float | None]:
     """Seconds (wall) until the first sensor and the first actuator frame arrived, None for one that did not
     arrive within timeout_s (s). The probe's zenoh session connects to 127.0.0.1 at the instance's two ports, as
     an observer (zenoh_auth: it reads, never writes) with the instance's credentials."""
-    from pathlib import Path
-
     from firmware_py.transport import Inbox, key, observer_session
-    from firmware_py.zenoh_auth import default_directory, load
 
     started = time.monotonic()
+    deadline = started + timeout_s
     arrived: dict[str, float | None] = {"sensors": None, "actuators": None}
-    session = observer_session(instance, load(Path(credentials) if credentials else default_directory(instance)))
+    session = observer_session(instance, await_credentials(Path(credentials) if credentials else
+                                                           default_directory(instance), deadline))
     try:
         inboxes = {topic: Inbox(session, key(instance, topic)) for topic in arrived}
-        deadline = started + timeout_s
         while None in arrived.values() and time.monotonic() < deadline:
             for topic, inbox in inboxes.items():
                 if arrived[topic] is None and inbox.get(0.01) is not None:

@@ -26,26 +26,31 @@ TLS_DAYS = 30
 
 
 def _write_private(path: Path, data: bytes) -> None:
-    """Write a file only this user can read (created 0600: never readable by others, not even for a moment)."""
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    """Write a file only this user can read, atomically: a reader sees the old file or the whole new one, never a
+    part (created 0600 beside it, then renamed over it: never readable by others, not even for a moment)."""
+    partial = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    fd = os.open(partial, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
     with os.fdopen(fd, "wb") as f:
         f.write(data)
-    os.chmod(path, 0o600)  # an existing file keeps its mode through O_CREAT
+    os.chmod(partial, 0o600)  # an existing file keeps its mode through O_CREAT
+    os.replace(partial, path)
 
 
 def create(directory: Path, tls: bool = False) -> Path:
-    """Fill `directory` (made 0700 if missing) with fresh credentials; returns it. OSError if it cannot be written."""
+    """Fill `directory` (made 0700 if missing) with fresh credentials; returns it. OSError if it cannot be written.
+    The credentials file comes last: once a reader finds it, every other file is there (`fcsim health`, started
+    beside `fcsim sitl`, waits for it)."""
     for folder in (directory.parent, directory):  # the parent too: fcsim-<uid> in the runtime directory
         folder.mkdir(mode=0o700, exist_ok=True)
     os.chmod(directory, 0o700)
     passwords = {role: secrets.token_urlsafe(32) for role in Role}
-    doc = {"format": FORMAT, "version": VERSION, "users": {r.value: pw for r, pw in passwords.items()}}
-    _write_private(directory / CREDENTIALS_FILE, json.dumps(doc, indent=2).encode())
     for role, accepted in ACCEPTS.items():
         lines = "".join(f"{r.user}:{passwords[r]}\n" for r in accepted)
         _write_private(directory / f"{role.value}.users", lines.encode())
     if tls:
         _create_tls(directory)
+    doc = {"format": FORMAT, "version": VERSION, "users": {r.value: pw for r, pw in passwords.items()}}
+    _write_private(directory / CREDENTIALS_FILE, json.dumps(doc, indent=2).encode())
     return directory
 
 
