@@ -132,12 +132,15 @@ class FlightController:
         return self.library.get(failed)
 
     def _warm_up_flight(self) -> None:
-        """Fly a throwaway copy of this controller for a few ticks (take-off, hover, a rotor lost), so every
-        compiled function of the nominal path and of the failure detector is loaded, or on a cold cache compiled,
-        now: a compile in flight would stall the loop (and the MAVLink thread with it) for seconds."""
+        """Fly a throwaway copy of this controller for a few ticks (take-off, hover long enough to close the
+        effectiveness estimator's windows, a rotor lost), so every compiled function of the nominal path and of the
+        failure detector is loaded, or on a cold cache compiled, now: a compile in flight would stall the loop (and
+        the MAVLink thread with it) for seconds, and the physics would report the flight controller lost
+        (tests/test_warm_up.py checks that a flight compiles nothing more)."""
         twin = FlightController(self.airframe, self.settings)
         speeds = np.full(4, self.airframe.rotor_speed(self.airframe.weight_n / 4))
-        for k, z in enumerate((self.commander.ground_z_m, 2.0, 2.0, 2.0)):
+        heights = (self.commander.ground_z_m,) + (2.0,) * (2 * WINDOW + 3)
+        for k, z in enumerate(heights):
             frame = SensorFrame(k, self.dt * k, np.array([0.0, 0.0, z]), np.zeros(3),
                                 np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3), np.array([0.0, 0.0, GRAVITY]), speeds)
             if k == 0:
@@ -146,7 +149,7 @@ class FlightController:
                 twin.takeoff(1.0)
             elif k == 1:
                 twin.start_in_flight(frame.position_m)
-            elif k == 2:
+            elif k == len(heights) - 2:
                 twin.report_failure({4})
             twin.step(frame)
 

@@ -60,6 +60,11 @@ def _warm_up(airframe) -> None:
     sim.place_in_hover((0.0, 0.0, 2.0))
     sim.sensor_frame(0)
     sim.advance(np.full(4, airframe.weight_n / 4), CONTROL_PERIOD_S)
+    sim.place_in_hover((0.0, 0.0, 0.05))  # and a touchdown: the rotors stopped just above the ground
+    for _ in range(int(1.0 / CONTROL_PERIOD_S)):
+        sim.advance(np.zeros(4), CONTROL_PERIOD_S)
+        if sim.touchdowns:
+            break
     ScenarioWorld(service_scenario(), airframe, 0, "lqi").after_tick(0.0, ActuatorFrame(0), last=False)
 
 
