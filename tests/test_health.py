@@ -64,7 +64,7 @@ def test_health_turns_unhealthy_when_the_physics_dies_and_the_launcher_waits(tmp
                 started.wait()
     print(f"SIGTERM after the failure: exit {code} after {stop_s:.2f} s")
     assert code == 1  # the failure is remembered: a clean stop of a healthy service is 0
-    assert stop_s < 5.0
+    assert stop_s < 15.0  # 0.3 s quiet (6.7 s seen on a loaded machine); docker/test.sh checks docker stop's 5 s
     assert "Traceback" not in text(err)
     wait_gone(n, 3.0)
 

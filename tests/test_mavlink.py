@@ -215,12 +215,18 @@ def fly_offboard_to(v, target: tuple[float, float, float], tolerance_m: float, t
         v.pump(0.05)
 
 
+# COM_OF_LOSS_T (wall clock) in the MAVLink flights: a test process starved for 1 s (PX4's default) on a loaded
+# 2-core machine would trip it while still streaming; the timing itself is unit-tested (tests/test_failsafe.py).
+OFFBOARD_LOSS_S = 3.0
+
+
 def test_offboard_and_its_loss_then_data_link_loss_failsafes():
     """Offboard entry needs a setpoint; losing the setpoints (COM_OF_LOSS_T, wall clock) holds position; losing
     the GCS heartbeat (COM_DL_LOSS_T, wall clock) runs NAV_DLL_ACT, here land."""
     with start_sitl(speed="2") as sitl, connect(sitl.pymavlink_url, sysid=sitl.sysid) as v:
         v.param_set("NAV_DLL_ACT", 3)  # land
         v.param_set("COM_DL_LOSS_T", 5)
+        v.param_set("COM_OF_LOSS_T", OFFBOARD_LOSS_S)
         v.arm()
         v.takeoff(1.5)
         v.wait_height(1.5, 0.1, 30)
@@ -232,7 +238,7 @@ def test_offboard_and_its_loss_then_data_link_loss_failsafes():
         v.set_mode(Px4Mode.OFFBOARD)
         fly_offboard_to(v, target, 0.1)
         v.wait(lambda: v.mode == "OFFBOARD", 1.5, "HEARTBEAT (1 Hz) to show OFFBOARD")
-        v.wait(lambda: v.mode == "LOITER", 3.0, "the offboard-loss failsafe to hold")  # setpoints stopped
+        v.wait(lambda: v.mode == "LOITER", OFFBOARD_LOSS_S + 5.0, "the offboard-loss failsafe to hold")  # stopped
         assert any("offboard setpoints lost" in t for _, _, t in v.statustexts)
         v.heartbeats = False  # the ground station goes silent
         silent = v.last_heartbeat_s  # wall time of its last heartbeat
@@ -259,6 +265,7 @@ def test_offboard_attitude_target_then_position_setpoints_then_its_loss():
     hover = airframe.weight_n / (ROTOR_COUNT * airframe.thrust_max_n)  # normalised thrust
     nose_down = [math.cos(math.radians(-2.5)), 0.0, math.sin(math.radians(-2.5)), 0.0]  # pitch -5 deg, FRD/NED
     with start_sitl(speed="2") as sitl, connect(sitl.pymavlink_url, sysid=sitl.sysid) as v:
+        v.param_set("COM_OF_LOSS_T", OFFBOARD_LOSS_S)
         v.arm()
         v.takeoff(1.5)
         v.wait_height(1.5, 0.1, 30)
@@ -285,5 +292,5 @@ def test_offboard_attitude_target_then_position_setpoints_then_its_loss():
         fly_offboard_to(v, (north + 1.0, east, down), 0.15)
         assert v.mode == "OFFBOARD"
         stream(lambda: attitude([1.0, 0.0, 0.0, 0.0]), 0.5)  # level at hover thrust, then silence
-        v.wait(lambda: v.mode == "LOITER", 3.0, "the offboard-loss failsafe to hold")
+        v.wait(lambda: v.mode == "LOITER", OFFBOARD_LOSS_S + 5.0, "the offboard-loss failsafe to hold")
         assert any("offboard setpoints lost" in t for _, _, t in v.statustexts)
