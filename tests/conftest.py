@@ -39,6 +39,7 @@ from firmware_py.zenoh_auth import Role, default_directory, load
 pytest_plugins = ["fcsim.testing"]
 
 REPO = Path(__file__).resolve().parent.parent
+SMOKE_SPEC = REPO / "campaigns" / "smoke.toml"  # the quick campaign users try first
 CHILD_MODULES = ("firmware_py.process", "fcsim.sitl.physics_process", "firmware_py.mavlink.server")
 HEADER = wire.HEADER_SIZE  # bytes
 STARTUP_S = 90.0  # two Python processes importing numpy, scipy, numba: seen over 30 s on a loaded 2-core machine

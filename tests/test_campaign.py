@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import REPO
 
 from fcsim.campaign import expand, fly_case, parse_spec, read_rows
 from fcsim.campaign.axes import AXES
@@ -22,9 +23,6 @@ from fcsim.campaign.spec import SpecError
 from fcsim.campaign.store import RESULTS, ResultStore, columns
 from fcsim.scenarios import SCENARIOS
 from firmware_py.airframe import load_airframe
-
-ROOT = Path(__file__).resolve().parents[1]
-SMOKE = ROOT / "campaigns" / "smoke.toml"
 
 GOOD = """
 [campaign]
@@ -85,7 +83,7 @@ def test_the_command_line_gives_status_2_and_writes_nothing(tmp_path: Path) -> N
             spec.write_text(text)
         out = tmp_path / f"out{i}"
         proc = subprocess.run([sys.executable, "-m", "fcsim.cli", "campaign", str(spec), "--out", str(out)],
-                              capture_output=True, text=True, timeout=60, cwd=ROOT)
+                              capture_output=True, text=True, timeout=60, cwd=REPO)
         assert proc.returncode == 2, proc.stderr
         lines = proc.stderr.strip().splitlines()
         assert len(lines) == 1 and lines[0].startswith("fcsim campaign: error: ") and message in lines[0], lines
@@ -112,7 +110,7 @@ def test_case_ids_are_stable_and_change_with_every_parameter() -> None:
     code = ("from fcsim.campaign import expand, parse_spec; import sys; "
             "print(expand(parse_spec(sys.stdin.read()))[0].case_id)")
     elsewhere = subprocess.run([sys.executable, "-c", code], input=GOOD, capture_output=True, text=True,
-                               timeout=60, cwd=ROOT, check=True).stdout.strip()
+                               timeout=60, cwd=REPO, check=True).stdout.strip()
     assert elsewhere == case.case_id and case.case_id.startswith("hover-")
     changes = {"scenario": "cruise", "duration_s": 13.0, "hold_s": 6.0, "seed": 4}
     for axis in AXES:

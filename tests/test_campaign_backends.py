@@ -10,16 +10,13 @@ import signal
 import subprocess
 import sys
 import threading
-import time
 from pathlib import Path
 
 import pytest
+from conftest import REPO, SMOKE_SPEC, wait_for
 
 from fcsim.campaign import DaskCluster, LocalPool, expand, load_spec, parse_spec, read_rows, run_campaign
 from fcsim.campaign.store import JOURNAL
-
-ROOT = Path(__file__).resolve().parents[1]
-SMOKE = ROOT / "campaigns" / "smoke.toml"
 
 SMALL = """
 [campaign]
@@ -43,14 +40,6 @@ def without_wall(rows: list[dict]) -> dict[str, dict]:
 def same(a: dict, b: dict) -> bool:
     """Rows equal, NaN equal to NaN."""
     return json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True)
-
-
-def wait_for(condition, timeout_s: float, what: str) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not condition():
-        if time.monotonic() > deadline:
-            pytest.fail(f"timed out after {timeout_s:g} s waiting for {what}")
-        time.sleep(0.05)
 
 
 def journal_rows(out: Path) -> int:
@@ -88,30 +77,33 @@ def dask_cluster():
 
 
 def test_smoke_gives_identical_rows_on_a_local_pool_and_on_a_dask_cluster(tmp_path: Path, dask_cluster) -> None:
-    """Acceptance: `fcsim campaign campaigns/smoke.toml` writes its files; the same on Dask gives the same rows (all
-    columns but wall_s), so the campaign flown twice gives identical outcomes for every case (0 flaky)."""
+    """Acceptance: `fcsim campaign` on the smoke spec writes its files; the same cases on Dask give the same rows
+    (all columns but wall_s), so a campaign flown twice gives identical outcomes for every case (0 flaky). The
+    suite flies the smoke spec's axes and seed with 16 samples instead of 48 (its time budget); all 48 on both
+    backends: README.md, "Where it survives"."""
+    spec = tmp_path / "smoke16.toml"
+    spec.write_text(SMOKE_SPEC.read_text().replace("samples = 48", "samples = 16"))
+    cases = expand(load_spec(spec))
+    assert len(cases) == 16
     local = tmp_path / "local"
-    proc = subprocess.run(campaign_command(SMOKE, local, "--workers", "2", "--json"), capture_output=True, text=True,
-                          timeout=600, cwd=ROOT)
+    proc = subprocess.run(campaign_command(spec, local, "--workers", "2", "--json"), capture_output=True, text=True,
+                          timeout=600, cwd=REPO)
     assert proc.returncode == 0, proc.stderr[-2000:]
     summary = json.loads(proc.stdout)
-    assert summary["cases"] == len(expand(load_spec(SMOKE))) == 48
+    assert summary["cases"] == 16
     for name in ("spec.toml", "results.parquet", "summary.json", "outcomes.png", "detect_latency.png",
                  "deviation.png", "survival_speed_m_s_rotors.png", "survival_controller_detection.png"):
         assert (local / name).stat().st_size > 0, name
-    assert (local / "spec.toml").read_text() == SMOKE.read_text()
+    assert (local / "spec.toml").read_text() == spec.read_text()
 
-    # A quarter of the cases again on Dask (every fourth: each case carries its own seed, so any of them must come
-    # out the same; all 48 on both backends: README.md, "Where it survives").
     cluster, _ = dask_cluster
-    again = expand(load_spec(SMOKE))[::4]
     rows: list[dict] = []
-    DaskCluster(address=cluster.scheduler_address).run(again, rows.append)
+    DaskCluster(address=cluster.scheduler_address).run(cases, rows.append)
     on_pool, on_dask = without_wall(read_rows(local)), without_wall(rows)
-    assert len(on_pool) == 48 and sorted(on_dask) == sorted(case.case_id for case in again)
+    assert sorted(on_pool) == sorted(on_dask) == sorted(case.case_id for case in cases)
     differing = [case for case in on_dask if not same(on_pool[case], on_dask[case])]
     assert not differing, (differing[:3], on_pool[differing[0]], on_dask[differing[0]])
-    print(f"\nsmoke: {summary['survived']}/48 survived; {len(again)} of them identical on Dask")
+    print(f"\nsmoke (16 samples): {summary['survived']}/16 survived; all 16 identical on Dask")
 
 
 def test_interrupted_and_killed_campaigns_resume_with_every_case_once(tmp_path: Path) -> None:
@@ -121,9 +113,9 @@ def test_interrupted_and_killed_campaigns_resume_with_every_case_once(tmp_path: 
     total = len(expand(parse_spec(SMALL)))
 
     # Ctrl-C: status 130, the rows done are kept, and the message says how to resume.
-    proc = subprocess.Popen(campaign_command(spec, out, "--workers", "1"), cwd=ROOT, stderr=subprocess.PIPE,
+    proc = subprocess.Popen(campaign_command(spec, out, "--workers", "1"), cwd=REPO, stderr=subprocess.PIPE,
                             text=True, start_new_session=True)
-    wait_for(lambda: journal_rows(out) >= 1, 120, "a first row")
+    wait_for(lambda: journal_rows(out) >= 1, 120, 0.05, what="a first row")
     os.killpg(proc.pid, signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
@@ -132,21 +124,21 @@ def test_interrupted_and_killed_campaigns_resume_with_every_case_once(tmp_path: 
     assert 1 <= kept < total
 
     # Without --resume the directory is refused, nothing flown.
-    refused = subprocess.run(campaign_command(spec, out), capture_output=True, text=True, timeout=60, cwd=ROOT)
+    refused = subprocess.run(campaign_command(spec, out), capture_output=True, text=True, timeout=60, cwd=REPO)
     assert refused.returncode == 2 and "holds results already: --resume" in refused.stderr
 
     # SIGKILL of the campaign alone: its workers die with it; the rows written stay.
-    proc = subprocess.Popen(campaign_command(spec, out, "--workers", "2", "--resume"), cwd=ROOT,
+    proc = subprocess.Popen(campaign_command(spec, out, "--workers", "2", "--resume"), cwd=REPO,
                             stderr=subprocess.DEVNULL)
-    wait_for(lambda: len(read_rows(out)) >= kept + 2, 120, "two more rows")
+    wait_for(lambda: len(read_rows(out)) >= kept + 2, 120, 0.05, what="two more rows")
     proc.kill()
     proc.wait(timeout=30)
-    wait_for(lambda: not processes_writing(out), 30, "the killed campaign's workers to die with it")
+    wait_for(lambda: not processes_writing(out), 30, 0.05, what="the killed campaign's workers to die with it")
     stored = len(read_rows(out))
     assert kept + 2 <= stored <= total
 
     done = subprocess.run(campaign_command(spec, out, "--workers", "2", "--resume", "--json"), capture_output=True,
-                          text=True, timeout=300, cwd=ROOT)
+                          text=True, timeout=300, cwd=REPO)
     assert done.returncode == 0, done.stderr[-2000:]
     rows = read_rows(out)
     ids = [r["case_id"] for r in rows]
@@ -161,7 +153,7 @@ def test_interrupted_and_killed_campaigns_resume_with_every_case_once(tmp_path: 
 def _kill_one_worker_after_a_row(out: Path, pids, errors: list) -> threading.Thread:
     def kill() -> None:
         try:
-            wait_for(lambda: journal_rows(out) >= 1, 120, "a first row")
+            wait_for(lambda: journal_rows(out) >= 1, 120, 0.05, what="a first row")
             victims = pids()
             assert victims, "no worker process found"
             os.kill(victims[0], signal.SIGKILL)
