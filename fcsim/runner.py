@@ -10,6 +10,7 @@ import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, replace
 from enum import Enum
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numba import njit
@@ -18,12 +19,13 @@ from fcsim.flightlog import FlightLog, WorldEvent
 from fcsim.physics.simulator import Simulator, Touchdown
 from fcsim.scenarios import SCENARIOS, Failure, Goto, Scenario, Takeoff, controller_commands
 from firmware_py.airframe import Airframe, load_airframe
-from firmware_py.control.reduced_attitude import ControllerLibrary
 from firmware_py.events import Event
-from firmware_py.flight_controller import ControllerSettings, FlightController
-from firmware_py.frames import ActuatorFrame
+from firmware_py.frames import CONTROL_RATE_HZ, ActuatorFrame
 from firmware_py.motor_faults import MotorFailure
-from firmware_py.script import CommandScript
+
+if TYPE_CHECKING:  # ScenarioWorld (the physics process's world) needs no flight controller: run_scenario imports it
+    from firmware_py.control.reduced_attitude import ControllerLibrary
+    from firmware_py.flight_controller import ControllerSettings, FlightController
 
 
 class RunOutcome(Enum):
@@ -139,7 +141,7 @@ class ScenarioWorld:
         return False
 
 
-CONTROL_PERIOD_S = 1.0 / ControllerSettings().rate_hz
+CONTROL_PERIOD_S = 1.0 / CONTROL_RATE_HZ  # s
 
 
 def run_scenario(
@@ -161,6 +163,9 @@ def run_scenario(
     on_controller: called once with the FlightController right after it is created, before the first tick
     (lets benchmarks and tests inspect it after the run, e.g. the MPC solve times of `fc.reduced`).
     """
+    from firmware_py.flight_controller import ControllerSettings, FlightController
+    from firmware_py.script import CommandScript
+
     scenario = SCENARIOS[name] if isinstance(name, str) else name
     airframe = load_airframe(vehicle) if isinstance(vehicle, str) else vehicle
     settings = replace(settings or ControllerSettings(), reduced_attitude=controller)

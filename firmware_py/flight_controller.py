@@ -39,7 +39,7 @@ from firmware_py.control.thrust_efficiency import ThrustEfficiency
 from firmware_py.effectiveness import WINDOW
 from firmware_py.events import Event, EventKind
 from firmware_py.failure_detector import FailureDetector
-from firmware_py.frames import ActuatorFrame, SensorFrame
+from firmware_py.frames import CONTROL_RATE_HZ, ActuatorFrame, SensorFrame
 from firmware_py.navigator import NavItem
 from firmware_py.rotor_health import RotorHealth, RotorStatus, four_rotor_threshold
 from firmware_py.supervisor import Configuration, Supervisor, configuration_for
@@ -51,7 +51,7 @@ UNCONTROLLABLE = Configuration.UNCONTROLLABLE
 class ControllerSettings:
     """Everything tunable about the flight controller (SI units)."""
 
-    rate_hz: int = 500
+    rate_hz: int = CONTROL_RATE_HZ
     reduced_attitude: str = "lqi"  # "lqi" or "mpc"
     rho: float = 0.5  # Case I thrust ratio of the rotor opposite the lost one
     nominal_position: PositionGains = field(default_factory=PositionGains)

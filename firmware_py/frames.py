@@ -11,6 +11,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+CONTROL_RATE_HZ = 500  # the flight controller's loop: one sensor frame in, one actuator frame out per tick
+
 
 @dataclass
 class SensorFrame:

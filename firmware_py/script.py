@@ -12,13 +12,16 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from firmware_py.commander import CommandRefused
 from firmware_py.events import Event, EventKind
-from firmware_py.flight_controller import FlightController
 from firmware_py.navigator import NavItem, NavKind
+
+if TYPE_CHECKING:  # the physics process reads scripts, and flies no flight controller
+    from firmware_py.flight_controller import FlightController
 
 VERBS = ("start_in_flight", "report_failure", "goto", "takeoff", "land", "arm", "disarm", "hold",
          "offboard_velocity", "mission")
