@@ -44,6 +44,12 @@ CHILD_MODULES = ("firmware_py.process", "fcsim.sitl.physics_process", "firmware_
 HEADER = wire.HEADER_SIZE  # bytes
 STARTUP_S = 90.0  # two Python processes importing numpy, scipy, numba: seen over 30 s on a loaded 2-core machine
 
+# A suite started with Ctrl-C ignored (`nohup make test &`, or a script's background job: POSIX shells start those
+# with SIGINT ignored) would hand that on to every process it starts, and the tests of Ctrl-C would hang or fail.
+# Catching it here gives the children the default again (a caught signal is reset at exec), as from a terminal.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+
 
 # --- processes of an instance, from /proc --------------------------------------------------------------------------
 def _network_namespace(pid: int | str) -> str | None:

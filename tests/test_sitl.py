@@ -261,10 +261,16 @@ def test_make_sitl_in_a_terminal_stops_on_ctrl_c_and_make_exits_0(instances):
         time.sleep(0.3)
         assert not [p for p in instance_pids(n) if _stopped(p)], "Ctrl-Z stopped the service under make"
         os.write(terminal, b"\x03")  # Ctrl-C, as typed
-        deadline = time.monotonic() + 10.0
-        while read(0.05) and time.monotonic() < deadline and os.waitpid(pid, os.WNOHANG)[0] == 0:
-            pass
-        _, status = os.waitpid(pid, 0)
+        status = None
+        deadline = time.monotonic() + 20.0
+        while status is None and time.monotonic() < deadline:
+            read(0.05)
+            done, code = os.waitpid(pid, os.WNOHANG)
+            status = code if done else None
+        for _ in range(20):  # what the terminal still holds
+            if not read(0.05):
+                break
+        assert status is not None, f"make did not exit within 20 s of Ctrl-C:\n{shown.decode(errors='replace')}"
     finally:
         with suppress(ProcessLookupError, ChildProcessError):
             os.kill(pid, signal.SIGKILL)
