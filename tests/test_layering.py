@@ -53,3 +53,14 @@ def test_a_forbidden_import_breaks_its_contract(tree: Path, module: str, line: s
     assert result.returncode != 0
     broken = result.stdout.split("Broken contracts", 1)[-1]
     assert contract in broken, result.stdout
+
+
+def test_the_physics_process_loads_no_flight_controller() -> None:
+    """The physics process builds its world from fcsim.runner and fcsim.scenarios without the flight controller,
+    and so without scipy.optimize: 0.5 s less of every SITL instance's start (benchmarks/RESULTS.md). Checked at
+    run time (the runner still imports the flight controller inside run_scenario, which a static contract counts)."""
+    probe = ("import sys, fcsim.sitl.physics_process; "
+             "print(sorted(m for m in ('firmware_py.flight_controller', 'scipy.optimize') if m in sys.modules))")
+    loaded = subprocess.run([sys.executable, "-c", probe], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert loaded.returncode == 0, loaded.stderr
+    assert loaded.stdout.strip() == "[]"
