@@ -37,6 +37,7 @@ import numpy as np
 from scipy.optimize import brentq, root
 
 from firmware_py.airframe import ROTOR_COUNT, ROTOR_SPIN_SIGNS, Airframe
+from firmware_py.control.attitude import cross
 
 SPIN_SIGNS = np.array(ROTOR_SPIN_SIGNS)  # s_i, rotor i's speed sign about +z_B
 REACTION_SIGNS = -SPIN_SIGNS  # (-1)^(i+1): rotor i's reaction torque is REACTION_SIGNS[i] k_d F_i about z_B
@@ -222,14 +223,6 @@ def rotor_torque(airframe: Airframe, thrust_n: np.ndarray, yaw_rate_rad_s: float
     )
 
 
-def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a x b of two 3-vectors: the products and differences np.cross forms, in its order (so bit-identical to it),
-    without its any-axis machinery, which costs 60 us a call (the design loops call it thousands of times)."""
-    a0, a1, a2 = a
-    b0, b1, b2 = b
-    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
-
-
 def signed_rotor_speed_sum(airframe: Airframe, thrust_n: np.ndarray, running: np.ndarray) -> float:
     """omega_Sigma = sum over running rotors of s_i sqrt(F_i / k_T), rad/s (negative thrusts count as 0)."""
     speeds = np.sqrt(np.maximum(thrust_n, 0.0) / airframe.thrust_coefficient_n_s2)
@@ -246,7 +239,7 @@ def angular_acceleration(
     inertia = airframe.inertia_kg_m2
     h_p = airframe.propeller_inertia_zz_kg_m2 * signed_rotor_speed_sum(airframe, thrust_n, running)
     momentum = inertia @ omega_rad_s + np.array([0.0, 0.0, h_p])
-    rhs = rotor_torque(airframe, thrust_n, omega_rad_s[2]) - cross3(omega_rad_s, momentum)
+    rhs = rotor_torque(airframe, thrust_n, omega_rad_s[2]) - cross(omega_rad_s, momentum)
     return np.linalg.solve(inertia, rhs)
 
 
@@ -287,7 +280,7 @@ def _residual(problem: _Problem, inertia: np.ndarray, rho: float, x: np.ndarray)
     omega = x[1:4]
     h_p = af.propeller_inertia_zz_kg_m2 * signed_rotor_speed_sum(af, thrust, problem.running)
     momentum = inertia @ omega + np.array([0.0, 0.0, h_p])
-    euler = rotor_torque(af, thrust, omega[2]) - cross3(omega, momentum)
+    euler = rotor_torque(af, thrust, omega[2]) - cross(omega, momentum)
     norm = float(np.linalg.norm(omega))
     n_z = problem.spin(rho) * omega[2] / norm if norm > 0 else 0.0
     vertical = thrust.sum() * n_z - problem.weight

@@ -25,7 +25,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from firmware_py.airframe import ROTOR_COUNT, Airframe
-from firmware_py.control.hover import RelaxedHover, angular_acceleration, cross3, running_mask
+from firmware_py.control.attitude import cross
+from firmware_py.control.hover import RelaxedHover, angular_acceleration, running_mask
 
 STATE_NAMES = ("p", "q", "n_x", "n_y")
 METHODS = ("exact", "paper")
@@ -91,7 +92,7 @@ def reduced_attitude_derivative(
     omega = np.array([p, q, hover.omega_rad_s[2]])
     n = np.array([n_x, n_y, np.sqrt(max(1.0 - n_x * n_x - n_y * n_y, 0.0))])
     wdot = angular_acceleration(airframe, omega, thrust_n, running_mask(hover.failed))
-    ndot = -cross3(omega, n)
+    ndot = -cross(omega, n)
     return np.array([wdot[0], wdot[1], ndot[0], ndot[1]])
 
 

@@ -17,10 +17,10 @@ import numpy as np
 from scipy.optimize import fsolve
 
 from firmware_py.airframe import Airframe
+from firmware_py.control.attitude import cross
 from firmware_py.control.hover import (
     HoverError,
     RelaxedHover,
-    cross3,
     rotor_torque,
     running_mask,
     signed_rotor_speed_sum,
@@ -81,7 +81,7 @@ def quasi_hover(airframe: Airframe, hover: RelaxedHover, spin_rate: float, rho: 
         omega = np.array([p, q, r])
         # I wdot = rhs with wdot = (0, 0, rdot): the transverse rows, less what the yaw acceleration needs.
         h = airframe.propeller_inertia_zz_kg_m2 * signed_rotor_speed_sum(airframe, thrust, running)
-        rhs = rotor_torque(airframe, thrust, r) - cross3(omega, inertia @ omega + np.array([0.0, 0.0, h]))
+        rhs = rotor_torque(airframe, thrust, r) - cross(omega, inertia @ omega + np.array([0.0, 0.0, h]))
         transverse = rhs[:2] - inertia[:2, 2] / inertia[2, 2] * rhs[2]
         norm = np.linalg.norm(omega)
         n_z = abs(r) / norm if norm > 1e-12 else 1.0
