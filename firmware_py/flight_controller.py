@@ -119,9 +119,10 @@ class FlightController:
         """Design the reduced-attitude controllers of every survivable failure now (boot time) and keep them, so a
         failure in flight costs no design time (the relaxed hover and its linearisation took 2-3 ms, more than a
         real-time tick has): a failure then resets its prepared controller. In-process runs may skip this."""
+        designed = self.library.design_all(cached=True)  # firmware_py.control.design_cache: no design at most boots
         self._warm_up_flight()
         hover_force = np.array([0.0, 0.0, self.airframe.weight_n])
-        for ctrl in self.library.design_all():
+        for ctrl in designed:
             # Run the compiled per-tick code once per phase, so the first tick after a failure loads nothing.
             for phase in (Phase.SPIN_UP, Phase.REDUCED, Phase.REDUCED):
                 ctrl.step(np.eye(3), np.zeros(3), hover_force, phase)
@@ -137,7 +138,7 @@ class FlightController:
         failure detector is loaded, or on a cold cache compiled, now: a compile in flight would stall the loop (and
         the MAVLink thread with it) for seconds, and the physics would report the flight controller lost
         (tests/test_warm_up.py checks that a flight compiles nothing more)."""
-        twin = FlightController(self.airframe, self.settings)
+        twin = FlightController(self.airframe, self.settings, library=self.library)  # resets what it takes
         speeds = np.full(4, self.airframe.rotor_speed(self.airframe.weight_n / 4))
         heights = (self.commander.ground_z_m,) + (2.0,) * (2 * WINDOW + 3)
         for k, z in enumerate(heights):

@@ -40,9 +40,10 @@ from firmware_py.flight_controller import ControllerSettings, FlightController
 from firmware_py.frames import SensorFrame, TruthFrame
 from firmware_py.mavlink.autopilot import Autopilot
 from firmware_py.mavlink.endpoint import EndpointConfig
-from firmware_py.mavlink.geo import DEFAULT_HOME, Home
+from firmware_py.mavlink.geo import DEFAULT_HOME
 from firmware_py.mavlink.link import LinkConfig, LinkError
 from firmware_py.mavlink.mission_nav import nav_items
+from firmware_py.mavlink.options import parse_home, parse_host_port
 from firmware_py.mavlink.params import ParamStore
 from firmware_py.mavlink.relay import Channel, ControlBridge, RelayClosed
 from firmware_py.mavlink.signing import read_key_file
@@ -84,7 +85,7 @@ class FlightControllerProcess:
             self.fc.prepare()  # before connecting: the physics waits for the first answer
             self.session = instance_session(args.instance, "fc", lockstep=args.mode == "lockstep",
                                             credentials=args.zenoh_credentials)
-            self.sensors = FrameInbox(self.session, key(args.instance, "sensors"))
+            self.sensors = FrameInbox(self.session, key(args.instance, "sensors"), spin=args.spin)
             self.faults = Inbox(self.session, key(args.instance, "faults"))
             self.put_actuators = publisher(self.session, key(args.instance, "actuators"))
             self.put_event = publisher(self.session, key(args.instance, "events"))
@@ -371,6 +372,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--controller", choices=("lqi", "mpc"), default="lqi", help="reduced-attitude controller")
     p.add_argument("--script", help="timed command script (JSON, firmware_py.script)")
     p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
+    p.add_argument("--spin", action=argparse.BooleanOptionalAction, default=True,
+                   help="lockstep: spin a moment for the next sensor frame before sleeping (an unpaced physics, "
+                        "--speed max; the launcher turns it off when the physics paces)")
     p.add_argument("--zenoh-credentials", type=Path, metavar="DIR",
                    help="the instance's zenoh credentials (default $FCSIM_ZENOH_CREDENTIALS or the runtime "
                    "directory's fcsim-UID/instance-N, which fcsim sitl fills)")
@@ -390,27 +394,6 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--home", type=parse_home, default=DEFAULT_HOME, metavar="LAT,LON,ALT",
                    help="home latitude, longitude (deg) and altitude (m AMSL) (default PX4's 47.397742,8.545594,488)")
     return p
-
-
-def parse_host_port(text: str) -> tuple[str, int | None]:
-    host, _, port = text.rpartition(":") if ":" in text else (text, "", "")
-    try:
-        number = int(port) if port else None
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: the port is not a number") from None
-    if number is not None and not 0 < number < 65536:
-        raise argparse.ArgumentTypeError(f"{text!r}: port out of range")
-    return host or "127.0.0.1", number
-
-
-def parse_home(text: str) -> Home:
-    try:
-        lat, lon, alt = (float(v) for v in text.split(","))
-        if not (-90 <= lat <= 90 and -180 <= lon <= 180 and -1000 <= alt <= 10000):
-            raise ValueError("latitude within -90..90, longitude within -180..180 deg, altitude -1000..10000 m")
-        return Home(lat, lon, alt)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected LAT,LON,ALT ({exc})") from None
 
 
 def default_params_path(instance: int) -> Path:

@@ -211,18 +211,21 @@ class FrameInbox:
     thread from zenoh's ring channel: no Python callback thread between zenoh and the loop.
 
     `get(timeout)` spins (yielding the core) for SPIN_S, then sleeps in the channel. It spins only while frames
-    come within SPIN_S (lockstep faster than real time): a loop whose frames come later sleeps at once. A
+    come within SPIN_S (lockstep faster than real time), and never with spin=False (a paced lockstep, where a
+    frame a few tens of microseconds later costs nothing and spinning costs a tenth of a core or more, measured:
+    the physics of an idle instance at speed 1, 0.26 cores): a loop whose frames come later sleeps at once. A
     sleeping get() is woken every WAKE_S by a DELETE on the key that a helper thread publishes to this session
     only; DELETE samples are never frames. In real time the loop takes what arrived with `drain`; the ring keeps
     the newest FRAME_RING frames.
     """
 
-    def __init__(self, session: zenoh.Session, key_expr: str) -> None:
+    def __init__(self, session: zenoh.Session, key_expr: str, spin: bool = True) -> None:
         self._sub = session.declare_subscriber(key_expr, zenoh.handlers.RingChannel(FRAME_RING))
+        self._may_spin = spin
         self._wake = session.declare_publisher(key_expr, allowed_destination=zenoh.Locality.SESSION_LOCAL)
         self._asleep_since: float | None = None  # time.monotonic() when get() went to sleep in the channel
         self._waker: threading.Thread | None = None
-        self._spin = True  # the last frame came within SPIN_S: spin for the next one (else sleep at once)
+        self._spin = spin  # the last frame came within SPIN_S: spin for the next one (else sleep at once)
         self.oversize = 0  # payloads larger than any frame, dropped unread
         self._closed = False
 
@@ -243,7 +246,7 @@ class FrameInbox:
                 finally:
                     self._asleep_since = None
             if sample.kind != _DELETE and self._fits(sample):
-                self._spin = time.monotonic() - start < SPIN_S
+                self._spin = self._may_spin and time.monotonic() - start < SPIN_S
                 return sample.payload.to_bytes()
             if timeout is not None and time.monotonic() - start >= timeout:
                 self._spin = False

@@ -243,6 +243,22 @@ def bad_variants(good: bytes, kind: wire.Kind, non_finite: bytes) -> list[tuple[
 
 
 
+# --- the flight controllers' boot-time designs: one cache for the whole run, shared by the xdist workers -----------
+@pytest.fixture(scope="session", autouse=True)
+def design_cache(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
+    """FCSIM_CACHE_DIR for every process the suite starts: a fresh directory of this run (the first instance of a
+    vehicle designs, the others load; firmware_py.control.design_cache), never the user's own cache."""
+    base = tmp_path_factory.getbasetemp()
+    root = base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base  # popen-gwN/.. is the run's own
+    before = os.environ.get("FCSIM_CACHE_DIR")
+    os.environ["FCSIM_CACHE_DIR"] = str(root / "fcsim-cache")
+    yield root / "fcsim-cache"
+    if before is None:
+        os.environ.pop("FCSIM_CACHE_DIR", None)
+    else:
+        os.environ["FCSIM_CACHE_DIR"] = before
+
+
 # --- flights flown once per test session ---------------------------------------------------------------------------
 Flight = tuple  # (fcsim.runner.RunResult, the FlightController after the run)
 

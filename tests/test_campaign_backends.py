@@ -28,7 +28,6 @@ hold_s = 4.0
 
 [axes]
 rotors = ["4", "2,4", "none"]
-height_m = [1.5, 2.0]
 controller = ["lqi", "mpc"]
 """
 

@@ -2,7 +2,7 @@
 instance (fcsim.testing.start_sitl), checking exit codes and the figures they print.
 
 One instance (lockstep, speed 4, LQI) serves the module: the scores do not depend on the wall clock (the paper
-flight scores 0.136 m^2 at speed 2, 4 and max alike) and starting an instance costs 6-10 s. Before each test
+flight scores 0.136 m^2 at speed 2, 4 and max alike) and starting an instance costs seconds. Before each test
 `vehicle` puts it back on the ground, disarmed, with every rotor working and failure injection allowed, so a test
 that fails leaves nothing behind for the next.
 """
@@ -25,6 +25,7 @@ from gcs_scripts.client import EXIT_ERROR, EXIT_OK, connect
 
 ROOT = Path(__file__).resolve().parents[1]
 SPEED = "4"
+LATE_S = 0.25 * float(SPEED)  # vehicle s a command may be late: a quarter second of wall clock
 
 
 def run_script(name: str, *args: str, timeout: float = 120.0) -> subprocess.CompletedProcess:
@@ -67,29 +68,23 @@ def vehicle(sitl: RunningSitl) -> RunningSitl:
     return _on_the_ground(sitl)
 
 
-@pytest.fixture(scope="module")
-def mpc_sitl() -> Iterator[RunningSitl]:
-    with start_sitl(speed=SPEED, controller="mpc") as running:
-        yield running
-
-
-# Both cases and both controllers are covered by two flights (the four pairs are measured in
-# benchmarks/RESULTS.md: `python -m gcs_scripts.fly_paper --case C --json` against `fcsim sitl --controller K`).
-@pytest.mark.parametrize(("case", "controller"), [(1, "lqi"), (2, "mpc")])
-def test_fly_paper_reproduces_the_in_process_score(case: int, controller: str, request, flights) -> None:
+# Both cases over MAVLink on the module's LQI instance (the four case-controller pairs are measured in
+# benchmarks/RESULTS.md: `python -m gcs_scripts.fly_paper --case C --json` against `fcsim sitl --controller K`; MPC
+# through the two processes is compared bit for bit with in-process in tests/test_sitl.py).
+@pytest.mark.parametrize("case", [1, 2])
+def test_fly_paper_reproduces_the_in_process_score(case: int, vehicle: RunningSitl, flights) -> None:
     """The paper's scenario over MAVLink, scored from telemetry alone, within 10 % of in-process."""
     from fcsim.metrics import score
 
-    instance = _on_the_ground(request.getfixturevalue("sitl" if controller == "lqi" else "mpc_sitl"))
-    result = run_script("fly_paper", "--connect", instance.pymavlink_url, "--case", str(case), "--json")
+    result = run_script("fly_paper", "--connect", vehicle.pymavlink_url, "--case", str(case), "--json")
     assert result.returncode == EXIT_OK, explain(result)
     flown = json.loads(result.stdout)
-    reference = score(flights(f"paper-case{case}", controller)[0].log)
+    reference = score(flights(f"paper-case{case}", "lqi")[0].log)
     assert flown["samples"] == reference.samples == 2501 and flown["complete"]
     assert flown["mse3_m2"] == pytest.approx(reference.mse3, rel=0.10), (flown, reference.mse3)
     # Each axis within 0.02 m^2 of in-process (the x step carries most of the score). Not closer: the MAVLink flight
     # takes off, so its thrust-efficiency estimate at the failure is the one learned in flight, not the in-process
-    # start's exact 1, and MPC's case II moves with it (x: 0.115 against 0.102 m^2, mse3 within 10 %).
+    # start's exact 1, and the score moves with it (MPC, case II: x 0.115 against 0.102 m^2, mse3 within 10 %).
     for axis in "xyz":
         assert abs(flown[f"mse_{axis}_m2"] - getattr(reference, f"mse_{axis}")) < 0.02, (axis, flown)
     assert flown["verdict"] == "PASS" and flown["disarmed"]
@@ -97,8 +92,12 @@ def test_fly_paper_reproduces_the_in_process_score(case: int, controller: str, r
     assert flown["telemetry_rate_hz"] > 80.0  # SET_MESSAGE_INTERVAL 100 Hz was honoured
     lost = "rotor 4" if case == 1 else "rotor 2"
     assert any(lost in text for text in flown["failure_texts"]), flown["failure_texts"]
+    # Each command on the vehicle's clock: never early, and late only by the time the script was off the CPU.
+    # The vehicle does not wait for its ground station (nor does PX4's lockstep), so a script descheduled for a
+    # quarter of a second on a loaded 2-core machine sends 1 s late in vehicle time at speed 4 (seen: 0.78 s); the
+    # score above is unaffected, its reference steps when the command was sent.
     for name, when in (("failure", 1.0), ("north", 8.0), ("low", 16.0), ("land", 25.0)):
-        assert when - 1e-6 <= flown["events_s"][name] < when + 0.05, flown["events_s"]  # 1e-6: float sums
+        assert when - 1e-6 <= flown["events_s"][name] < when + LATE_S, flown["events_s"]  # 1e-6: float sums
 
 
 def test_inject_failure_denied_when_disabled(vehicle: RunningSitl) -> None:

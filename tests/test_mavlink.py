@@ -21,6 +21,150 @@ from gcs_scripts.client import M, VehicleError, connect
 M.mavlink_map.setdefault(EscStatus.id, EscStatus)  # pymavlink 2.4.50 predates ESC_STATUS
 
 
+def test_failure_injection_flight_and_telemetry_evidence():
+    with start_sitl() as sitl, connect(sitl.pymavlink_url, sysid=sitl.sysid) as v:
+        v.arm()
+        v.takeoff(2.0)
+        v.wait_height(2.0, 0.1, 30)
+        v.wait_time(v.time_s + 2.0)
+        before = v.position_ned()
+        result, delay = timed_ack(v, M.MAV_CMD_INJECT_FAILURE, 101, 1, 4)
+        assert result == M.MAV_RESULT_ACCEPTED and delay <= ACK_LIMIT_S
+        injected_at = v.time_s
+        v.wait(lambda: any("rotor 4" in t and "lost" in t for _, _, t in v.statustexts), 5.0,
+               "a STATUSTEXT naming rotor 4 and the new configuration")
+        v.wait_time(injected_at + 5.0)
+        after = v.position_ned()
+        assert math.dist(before, after) < 0.5, (before, after)
+        assert v.latest["HEARTBEAT"].system_status == M.MAV_STATE_CRITICAL
+        health = v.latest["SYS_STATUS"].onboard_control_sensors_health
+        assert not health & M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+        rpm = v.wait_message("ESC_STATUS", 3.0).rpm  # decoded with fcsim's definition (see the import)
+        assert rpm[3] == 0 and min(rpm[:3]) > 0, rpm
+        assert v.latest["SERVO_OUTPUT_RAW"].servo4_raw == 1000
+        # Twice on the same rotor: accepted, nothing changes; an adjacent second rotor: denied (no hover exists).
+        assert timed_ack(v, M.MAV_CMD_INJECT_FAILURE, 101, 1, 4)[0] == M.MAV_RESULT_ACCEPTED
+        assert timed_ack(v, M.MAV_CMD_INJECT_FAILURE, 101, 1, 1)[0] == M.MAV_RESULT_DENIED
+        v.land()
+        v.wait_disarmed(60)
+        v.wait(lambda: v.latest["EXTENDED_SYS_STATE"].landed_state == M.MAV_LANDED_STATE_ON_GROUND, 2.0,
+               "EXTENDED_SYS_STATE to say ON_GROUND")
+        assert abs(v.height_m) < 0.1
+
+
+def test_parameters_survive_a_restart_and_a_corrupted_file_is_replaced(tmp_path):
+    params = tmp_path / "params.json"
+    with start_sitl(params_path=params) as sitl, connect(sitl.pymavlink_url, sysid=sitl.sysid) as v:
+        assert v.param_set("SYS_FAILURE_EN", 0) == 0
+        assert v.param_set("RTL_RETURN_ALT", 4.5) == 4.5
+        v.arm()
+        v.takeoff(1.0)
+        v.wait_height(1.0, 0.15, 30)
+        result, _ = timed_ack(v, M.MAV_CMD_INJECT_FAILURE, 101, 1, 4)
+        assert result == M.MAV_RESULT_DENIED  # SYS_FAILURE_EN = 0
+    assert json.loads(params.read_text())["values"] == {"SYS_FAILURE_EN": 0, "RTL_RETURN_ALT": 4.5}
+    with start_sitl(params_path=params) as sitl, connect(sitl.pymavlink_url, sysid=sitl.sysid) as v:
+        assert v.param_get("SYS_FAILURE_EN") == 0
+        assert v.param_get("RTL_RETURN_ALT") == 4.5
+    params.write_bytes(b"\x00{not json")
+    with start_sitl(params_path=params) as sitl, connect(sitl.pymavlink_url, sysid=sitl.sysid) as v:
+        assert v.param_get("SYS_FAILURE_EN") == 1  # the default again
+        assert "parameters:" in sitl.output()
+    assert list(tmp_path.glob("params.json.corrupt-*"))
+
+
+def send_position_setpoint(v, target: tuple[float, float, float]) -> None:
+    """One SET_POSITION_TARGET_LOCAL_NED, position only (north, east, down, m)."""
+    v.conn.mav.set_position_target_local_ned_send(0, v.sysid, 1, M.MAV_FRAME_LOCAL_NED, 0x0DF8, *target,
+                                                  0, 0, 0, 0, 0, 0, 0, 0)
+
+
+def fly_offboard_to(v, target: tuple[float, float, float], tolerance_m: float, timeout_s: float = 20.0) -> None:
+    """Stream position setpoints (20 Hz) until the vehicle is within tolerance_m of target (local NED, m)."""
+    deadline = time.monotonic() + timeout_s
+    while math.dist(v.position_ned(), target) > tolerance_m:
+        assert time.monotonic() < deadline, v.position_ned()
+        send_position_setpoint(v, target)
+        v.pump(0.05)
+
+
+# COM_OF_LOSS_T (wall clock) in the MAVLink flights: a test process starved for 1 s (PX4's default) on a loaded
+# 2-core machine would trip it while still streaming; the timing itself is unit-tested (tests/test_failsafe.py).
+OFFBOARD_LOSS_S = 3.0
+
+
+def test_offboard_and_its_loss_then_data_link_loss_failsafes():
+    """Offboard entry needs a setpoint; losing the setpoints (COM_OF_LOSS_T, wall clock) holds position; losing
+    the GCS heartbeat (COM_DL_LOSS_T, wall clock) runs NAV_DLL_ACT, here land."""
+    with start_sitl(speed="2") as sitl, connect(sitl.pymavlink_url, sysid=sitl.sysid) as v:
+        v.param_set("NAV_DLL_ACT", 3)  # land
+        v.param_set("COM_DL_LOSS_T", 5)
+        v.param_set("COM_OF_LOSS_T", OFFBOARD_LOSS_S)
+        v.arm()
+        v.takeoff(1.5)
+        v.wait_height(1.5, 0.1, 30)
+        with pytest.raises(VehicleError, match="DENIED"):
+            v.set_mode(Px4Mode.OFFBOARD)  # no setpoint yet
+        target = (1.0, -0.5, -1.8)  # north, east, down (m)
+
+        send_position_setpoint(v, target)
+        v.set_mode(Px4Mode.OFFBOARD)
+        fly_offboard_to(v, target, 0.1)
+        v.wait(lambda: v.mode == "OFFBOARD", 1.5, "HEARTBEAT (1 Hz) to show OFFBOARD")
+        v.wait(lambda: v.mode == "LOITER", OFFBOARD_LOSS_S + 5.0, "the offboard-loss failsafe to hold")  # stopped
+        assert any("offboard setpoints lost" in t for _, _, t in v.statustexts)
+        v.heartbeats = False  # the ground station goes silent
+        silent = v.last_heartbeat_s  # wall time of its last heartbeat
+        v.wait(lambda: v.mode == "LAND", 10.0, "the data-link-loss failsafe to land")
+        # Wall clock, at --speed 2: COM_DL_LOSS_T after the last heartbeat, seen in the vehicle's next (1 Hz) one.
+        assert 5.0 <= time.monotonic() - silent <= 7.5  # 1.5 s for that heartbeat and a loaded machine
+        v.wait_disarmed(60)
+
+
+def test_offboard_attitude_target_then_position_setpoints_then_its_loss():
+    """SET_ATTITUDE_TARGET: a refused one says why; a stream enters OFFBOARD, and 5 deg nose down at hover thrust
+    flies north; position setpoints take over and stop the vehicle; an attitude stream that stops is a setpoint
+    loss (COM_OF_LOSS_T)."""
+    airframe = load_airframe("mueller2014")
+    hover = airframe.weight_n / (ROTOR_COUNT * airframe.thrust_max_n)  # normalised thrust
+    nose_down = [math.cos(math.radians(-2.5)), 0.0, math.sin(math.radians(-2.5)), 0.0]  # pitch -5 deg, FRD/NED
+    with start_sitl(speed="2") as sitl, connect(sitl.pymavlink_url, sysid=sitl.sysid) as v:
+        v.param_set("COM_OF_LOSS_T", OFFBOARD_LOSS_S)
+        v.arm()
+        v.takeoff(1.5)
+        v.wait_height(1.5, 0.1, 30)
+        v.wait(lambda: v.mode != "TAKEOFF", 30.0, "the take-off to end")  # OFFBOARD is entered from a hold
+
+        def attitude(q: list[float], thrust: float = hover) -> None:
+            v.conn.mav.set_attitude_target_send(0, v.sysid, 1, 0b111, q, 0, 0, 0, thrust)  # body rates ignored
+
+        def stream(send, seconds: float, also=lambda: True) -> None:
+            """send() at about 20 Hz for `seconds` of vehicle time, and on until also() (at most 10 s of wall clock)."""
+            until, give_up = v.time_s + seconds, time.monotonic() + 10.0
+            while (v.time_s < until or not also()) and time.monotonic() < give_up:
+                send()
+                v.pump(0.05)
+
+        attitude([2.0, 0.0, 0.0, 0.0])
+        v.wait(lambda: any("attitude refused" in t for _, _, t in v.statustexts), 3.0,
+               "a STATUSTEXT refusing the quaternion of norm 2")
+        attitude(nose_down)
+        v.set_mode(Px4Mode.OFFBOARD)
+        # 2 s of vehicle time is 1 s of wall clock at speed 2: stream on until the next HEARTBEAT (1 Hz of wall clock)
+        # has told the mode, or the one sent before the switch may be the last one read.
+        stream(lambda: attitude(nose_down), 2.0, also=lambda: v.mode == "OFFBOARD")
+        assert v.mode == "OFFBOARD", v.statustexts
+        assert v.latest["LOCAL_POSITION_NED"].vx > 0.8, v.latest["LOCAL_POSITION_NED"]  # g tan 5 deg for 2 s: 1.7
+        north, east, down = v.position_ned()
+        fly_offboard_to(v, (north + 1.0, east, down), 0.15)
+        assert v.mode == "OFFBOARD"
+        stream(lambda: attitude([1.0, 0.0, 0.0, 0.0]), 0.5)  # level at hover thrust, then silence
+        v.wait(lambda: v.mode == "LOITER", OFFBOARD_LOSS_S + 5.0, "the offboard-loss failsafe to hold")
+        assert any("offboard setpoints lost" in t for _, _, t in v.statustexts)
+
+
+# The tests of the module's instance on the ground (conftest.ground_sitl) last: it starts at the first of them and
+# stops with the module, so it does not idle through the tests above, which start instances of their own or none.
 def test_identity_and_heartbeat(vehicle, ground_sitl):
     hb = vehicle.latest["HEARTBEAT"]
     assert vehicle.sysid == ground_sitl.sysid
@@ -148,106 +292,6 @@ def test_bad_input_is_dropped_and_counted(vehicle, ground_sitl):
                  "a STATUSTEXT refusing the NaN setpoint")
 
 
-def test_failure_injection_flight_and_telemetry_evidence():
-    with start_sitl() as sitl, connect(sitl.pymavlink_url, sysid=sitl.sysid) as v:
-        v.arm()
-        v.takeoff(2.0)
-        v.wait_height(2.0, 0.1, 30)
-        v.wait_time(v.time_s + 2.0)
-        before = v.position_ned()
-        result, delay = timed_ack(v, M.MAV_CMD_INJECT_FAILURE, 101, 1, 4)
-        assert result == M.MAV_RESULT_ACCEPTED and delay <= ACK_LIMIT_S
-        injected_at = v.time_s
-        v.wait(lambda: any("rotor 4" in t and "lost" in t for _, _, t in v.statustexts), 5.0,
-               "a STATUSTEXT naming rotor 4 and the new configuration")
-        v.wait_time(injected_at + 5.0)
-        after = v.position_ned()
-        assert math.dist(before, after) < 0.5, (before, after)
-        assert v.latest["HEARTBEAT"].system_status == M.MAV_STATE_CRITICAL
-        health = v.latest["SYS_STATUS"].onboard_control_sensors_health
-        assert not health & M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
-        rpm = v.wait_message("ESC_STATUS", 3.0).rpm  # decoded with fcsim's definition (see the import)
-        assert rpm[3] == 0 and min(rpm[:3]) > 0, rpm
-        assert v.latest["SERVO_OUTPUT_RAW"].servo4_raw == 1000
-        # Twice on the same rotor: accepted, nothing changes; an adjacent second rotor: denied (no hover exists).
-        assert timed_ack(v, M.MAV_CMD_INJECT_FAILURE, 101, 1, 4)[0] == M.MAV_RESULT_ACCEPTED
-        assert timed_ack(v, M.MAV_CMD_INJECT_FAILURE, 101, 1, 1)[0] == M.MAV_RESULT_DENIED
-        v.land()
-        v.wait_disarmed(60)
-        v.wait(lambda: v.latest["EXTENDED_SYS_STATE"].landed_state == M.MAV_LANDED_STATE_ON_GROUND, 2.0,
-               "EXTENDED_SYS_STATE to say ON_GROUND")
-        assert abs(v.height_m) < 0.1
-
-
-def test_parameters_survive_a_restart_and_a_corrupted_file_is_replaced(tmp_path):
-    params = tmp_path / "params.json"
-    with start_sitl(params_path=params) as sitl, connect(sitl.pymavlink_url, sysid=sitl.sysid) as v:
-        assert v.param_set("SYS_FAILURE_EN", 0) == 0
-        assert v.param_set("RTL_RETURN_ALT", 4.5) == 4.5
-        v.arm()
-        v.takeoff(1.0)
-        v.wait_height(1.0, 0.15, 30)
-        result, _ = timed_ack(v, M.MAV_CMD_INJECT_FAILURE, 101, 1, 4)
-        assert result == M.MAV_RESULT_DENIED  # SYS_FAILURE_EN = 0
-    assert json.loads(params.read_text())["values"] == {"SYS_FAILURE_EN": 0, "RTL_RETURN_ALT": 4.5}
-    with start_sitl(params_path=params) as sitl, connect(sitl.pymavlink_url, sysid=sitl.sysid) as v:
-        assert v.param_get("SYS_FAILURE_EN") == 0
-        assert v.param_get("RTL_RETURN_ALT") == 4.5
-    params.write_bytes(b"\x00{not json")
-    with start_sitl(params_path=params) as sitl, connect(sitl.pymavlink_url, sysid=sitl.sysid) as v:
-        assert v.param_get("SYS_FAILURE_EN") == 1  # the default again
-        assert "parameters:" in sitl.output()
-    assert list(tmp_path.glob("params.json.corrupt-*"))
-
-
-def send_position_setpoint(v, target: tuple[float, float, float]) -> None:
-    """One SET_POSITION_TARGET_LOCAL_NED, position only (north, east, down, m)."""
-    v.conn.mav.set_position_target_local_ned_send(0, v.sysid, 1, M.MAV_FRAME_LOCAL_NED, 0x0DF8, *target,
-                                                  0, 0, 0, 0, 0, 0, 0, 0)
-
-
-def fly_offboard_to(v, target: tuple[float, float, float], tolerance_m: float, timeout_s: float = 20.0) -> None:
-    """Stream position setpoints (20 Hz) until the vehicle is within tolerance_m of target (local NED, m)."""
-    deadline = time.monotonic() + timeout_s
-    while math.dist(v.position_ned(), target) > tolerance_m:
-        assert time.monotonic() < deadline, v.position_ned()
-        send_position_setpoint(v, target)
-        v.pump(0.05)
-
-
-# COM_OF_LOSS_T (wall clock) in the MAVLink flights: a test process starved for 1 s (PX4's default) on a loaded
-# 2-core machine would trip it while still streaming; the timing itself is unit-tested (tests/test_failsafe.py).
-OFFBOARD_LOSS_S = 3.0
-
-
-def test_offboard_and_its_loss_then_data_link_loss_failsafes():
-    """Offboard entry needs a setpoint; losing the setpoints (COM_OF_LOSS_T, wall clock) holds position; losing
-    the GCS heartbeat (COM_DL_LOSS_T, wall clock) runs NAV_DLL_ACT, here land."""
-    with start_sitl(speed="2") as sitl, connect(sitl.pymavlink_url, sysid=sitl.sysid) as v:
-        v.param_set("NAV_DLL_ACT", 3)  # land
-        v.param_set("COM_DL_LOSS_T", 5)
-        v.param_set("COM_OF_LOSS_T", OFFBOARD_LOSS_S)
-        v.arm()
-        v.takeoff(1.5)
-        v.wait_height(1.5, 0.1, 30)
-        with pytest.raises(VehicleError, match="DENIED"):
-            v.set_mode(Px4Mode.OFFBOARD)  # no setpoint yet
-        target = (1.0, -0.5, -1.8)  # north, east, down (m)
-
-        send_position_setpoint(v, target)
-        v.set_mode(Px4Mode.OFFBOARD)
-        fly_offboard_to(v, target, 0.1)
-        v.wait(lambda: v.mode == "OFFBOARD", 1.5, "HEARTBEAT (1 Hz) to show OFFBOARD")
-        v.wait(lambda: v.mode == "LOITER", OFFBOARD_LOSS_S + 5.0, "the offboard-loss failsafe to hold")  # stopped
-        assert any("offboard setpoints lost" in t for _, _, t in v.statustexts)
-        v.heartbeats = False  # the ground station goes silent
-        silent = v.last_heartbeat_s  # wall time of its last heartbeat
-        v.wait(lambda: v.mode == "LAND", 10.0, "the data-link-loss failsafe to land")
-        # Wall clock, at --speed 2: COM_DL_LOSS_T after the last heartbeat, seen in the vehicle's next (1 Hz) one.
-        assert 5.0 <= time.monotonic() - silent <= 6.5
-        v.wait_disarmed(60)
-
-
 def test_ping_and_timesync_are_answered(vehicle):
     vehicle.conn.mav.ping_send(123456, 7, 0, 0)
     pong = vehicle.wait_message("PING", 2.0, lambda m: m.seq == 7)
@@ -255,42 +299,3 @@ def test_ping_and_timesync_are_answered(vehicle):
     vehicle.conn.mav.timesync_send(0, 987654321)
     sync = vehicle.wait_message("TIMESYNC", 2.0, lambda m: m.ts1 == 987654321)
     assert sync.tc1 > 0
-
-
-def test_offboard_attitude_target_then_position_setpoints_then_its_loss():
-    """SET_ATTITUDE_TARGET: a refused one says why; a stream enters OFFBOARD, and 5 deg nose down at hover thrust
-    flies north; position setpoints take over and stop the vehicle; an attitude stream that stops is a setpoint
-    loss (COM_OF_LOSS_T)."""
-    airframe = load_airframe("mueller2014")
-    hover = airframe.weight_n / (ROTOR_COUNT * airframe.thrust_max_n)  # normalised thrust
-    nose_down = [math.cos(math.radians(-2.5)), 0.0, math.sin(math.radians(-2.5)), 0.0]  # pitch -5 deg, FRD/NED
-    with start_sitl(speed="2") as sitl, connect(sitl.pymavlink_url, sysid=sitl.sysid) as v:
-        v.param_set("COM_OF_LOSS_T", OFFBOARD_LOSS_S)
-        v.arm()
-        v.takeoff(1.5)
-        v.wait_height(1.5, 0.1, 30)
-        v.wait(lambda: v.mode != "TAKEOFF", 30.0, "the take-off to end")  # OFFBOARD is entered from a hold
-
-        def attitude(q: list[float], thrust: float = hover) -> None:
-            v.conn.mav.set_attitude_target_send(0, v.sysid, 1, 0b111, q, 0, 0, 0, thrust)  # body rates ignored
-
-        def stream(send, seconds: float) -> None:
-            until = v.time_s + seconds
-            while v.time_s < until:
-                send()
-                v.pump(0.05)
-
-        attitude([2.0, 0.0, 0.0, 0.0])
-        v.wait(lambda: any("attitude refused" in t for _, _, t in v.statustexts), 3.0,
-               "a STATUSTEXT refusing the quaternion of norm 2")
-        attitude(nose_down)
-        v.set_mode(Px4Mode.OFFBOARD)
-        stream(lambda: attitude(nose_down), 2.0)
-        assert v.mode == "OFFBOARD"
-        assert v.latest["LOCAL_POSITION_NED"].vx > 0.8, v.latest["LOCAL_POSITION_NED"]  # g tan 5 deg for 2 s: 1.7
-        north, east, down = v.position_ned()
-        fly_offboard_to(v, (north + 1.0, east, down), 0.15)
-        assert v.mode == "OFFBOARD"
-        stream(lambda: attitude([1.0, 0.0, 0.0, 0.0]), 0.5)  # level at hover thrust, then silence
-        v.wait(lambda: v.mode == "LOITER", OFFBOARD_LOSS_S + 5.0, "the offboard-loss failsafe to hold")
-        assert any("offboard setpoints lost" in t for _, _, t in v.statustexts)

@@ -33,6 +33,44 @@ def _sender(sysid: int = 255, v1: bool = False) -> M.MAVLink:
     return mav
 
 
+def test_set_parameter_is_echoed_only_once_it_is_on_disk_and_survives_sigkill(tmp_path):
+    params = tmp_path / "params.json"
+    stale = tmp_path / ".params.json.abc123.tmp"
+    stale.write_text("{")  # what a write killed midway leaves
+    for trial in range(2):
+        with start_sitl(params_path=params) as sitl:
+            assert not stale.exists(), "a stale temporary parameter file was left at start"
+            with connect(sitl.pymavlink_url, sysid=sitl.sysid) as v:
+                value = 3.0 + trial
+                started = time.monotonic()
+                assert v.param_set("MPC_XY_CRUISE", value) == pytest.approx(value)
+                echo_s = time.monotonic() - started
+            # SIGKILL every process of the instance right after the echo
+            for pid in instance_processes(sitl.instance).values():
+                os.kill(pid, signal.SIGKILL)
+            sitl.process.wait(10)
+        saved = json.loads(params.read_text())["values"]
+        print(f"\ntrial {trial}: echo after {echo_s * 1e3:.1f} ms; saved {saved}")
+        assert saved["MPC_XY_CRUISE"] == pytest.approx(value)
+
+
+@pytest.mark.parametrize("args, says", [
+    (["--seed", "-1"], "--seed -1: expected a whole number within 0..4294967295"),
+    (["--home", "1,2"], "--home '1,2': expected LAT,LON,ALT"),
+    (["--home", "91,0,0"], "--home '91,0,0': expected LAT,LON,ALT"),
+    (["--gcs-target", "host:port"], "--gcs-target 'host:port': the port is not a number"),
+    (["--api-target", "host:70000"], "--api-target 'host:70000': port out of range"),
+])
+def test_bad_sitl_options_are_one_line_and_status_2(args, says):
+    proc = subprocess.run([sys.executable, "-m", "fcsim.cli", "sitl", "--instance", "38", *args], cwd=REPO,
+                          capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL)
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and says in lines[0], proc.stderr
+
+
+# The tests of the module's instance on the ground (conftest.ground_sitl) last: it starts at the first of them and
+# stops with the module, so it does not idle through the tests above, which start instances of their own or none.
 @pytest.mark.parametrize("param1", [1e6, -1.0, math.inf, -math.inf, 70000.0])
 def test_a_bad_command_is_answered_and_costs_the_next_one_nothing(vehicle, ground_sitl, param1):
     """GET_MESSAGE_INTERVAL with param1 outside 0..65535 (or infinite) and a REQUEST_MESSAGE in the same datagram:
@@ -88,45 +126,9 @@ def test_param_request_list_floods_are_not_amplified(ground_sitl):
     assert values < 3300  # fewer replies than requests: no amplification at all
 
 
-def test_set_parameter_is_echoed_only_once_it_is_on_disk_and_survives_sigkill(tmp_path):
-    params = tmp_path / "params.json"
-    stale = tmp_path / ".params.json.abc123.tmp"
-    stale.write_text("{")  # what a write killed midway leaves
-    for trial in range(2):
-        with start_sitl(params_path=params) as sitl:
-            assert not stale.exists(), "a stale temporary parameter file was left at start"
-            with connect(sitl.pymavlink_url, sysid=sitl.sysid) as v:
-                value = 3.0 + trial
-                started = time.monotonic()
-                assert v.param_set("MPC_XY_CRUISE", value) == pytest.approx(value)
-                echo_s = time.monotonic() - started
-            # SIGKILL every process of the instance right after the echo
-            for pid in instance_processes(sitl.instance).values():
-                os.kill(pid, signal.SIGKILL)
-            sitl.process.wait(10)
-        saved = json.loads(params.read_text())["values"]
-        print(f"\ntrial {trial}: echo after {echo_s * 1e3:.1f} ms; saved {saved}")
-        assert saved["MPC_XY_CRUISE"] == pytest.approx(value)
-
-
 def test_a_setpoint_of_1e30_m_is_refused_with_a_statustext(vehicle, ground_sitl):
     vehicle.conn.mav.set_position_target_local_ned_send(0, ground_sitl.sysid, 1, M.MAV_FRAME_LOCAL_NED,
                                                         0b110111111000, 1e30, 0.0, -2.0, 0, 0, 0, 0, 0, 0, 0, 0)
     vehicle.wait(lambda: any("refused" in t.text for t in vehicle.texts), 3.0, "a STATUSTEXT refusing it")
     refusal = next(t.text for t in vehicle.texts if "refused" in t.text)
     assert "from home" in refusal, refusal
-
-
-@pytest.mark.parametrize("args, says", [
-    (["--seed", "-1"], "--seed -1: expected a whole number within 0..4294967295"),
-    (["--home", "1,2"], "--home '1,2': expected LAT,LON,ALT"),
-    (["--home", "91,0,0"], "--home '91,0,0': expected LAT,LON,ALT"),
-    (["--gcs-target", "host:port"], "--gcs-target 'host:port': the port is not a number"),
-    (["--api-target", "host:70000"], "--api-target 'host:70000': port out of range"),
-])
-def test_bad_sitl_options_are_one_line_and_status_2(args, says):
-    proc = subprocess.run([sys.executable, "-m", "fcsim.cli", "sitl", "--instance", "38", *args], cwd=REPO,
-                          capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL)
-    assert proc.returncode == 2, proc.stderr
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and says in lines[0], proc.stderr

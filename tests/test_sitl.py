@@ -54,12 +54,13 @@ from firmware_py.zenoh_auth import Role
 
 
 # --- 1, 2: determinism: through the processes = in-process --------------------------------------------------------
-@pytest.mark.parametrize(("scenario", "seed"), [("paper-case1", 0), ("paper-case2", 7)])
-def test_lockstep_processes_match_in_process_runner(instances, flights, scenario, seed):
+@pytest.mark.parametrize(("scenario", "seed", "controller"), [("paper-case1", 0, "lqi"), ("paper-case2", 7, "mpc")])
+def test_lockstep_processes_match_in_process_runner(instances, flights, scenario, seed, controller):
     instance = instances()
-    ref = flights(scenario, seed=seed)[0]
+    ref = flights(scenario, controller, seed=seed)[0]
     started = time.perf_counter()
-    run = run_in_processes(scenario, seed=seed, instance=instance, speed="max", stderr=subprocess.DEVNULL)
+    run = run_in_processes(scenario, controller=controller, seed=seed, instance=instance, speed="max",
+                           stderr=subprocess.DEVNULL)
     wall = time.perf_counter() - started
     print(f"\n{scenario} seed {seed}: {wall:.1f} s wall through the processes ({run.wall_time_s:.1f} s loop), "
           f"{ref.wall_time_s:.1f} s in-process; round trip {run.log.metadata['round_trip_ms']}")

@@ -70,7 +70,7 @@ def fc_options(args: argparse.Namespace) -> tuple[str, ...]:
 def _check_mavlink_options(args: argparse.Namespace) -> None:
     """The flight controller's own checks of the MAVLink values, now (not after both processes started), as one
     line each."""
-    from firmware_py.process import parse_home, parse_host_port
+    from firmware_py.mavlink.options import parse_home, parse_host_port
 
     checks = (("--home", args.home, parse_home), ("--gcs-target", args.gcs_target, parse_host_port),
               ("--api-target", args.api_target, parse_host_port))
@@ -120,13 +120,12 @@ def _import_quietly() -> None:
     from fcsim.sitl.signals import stops_held
 
     with stops_held():  # a pending stop raises KeyboardInterrupt at the end of the block
-        import fcsim.scenarios  # noqa: F401
+        import numpy  # noqa: F401  (the airframe's check needs it)
+
         import fcsim.sitl.launcher  # noqa: F401
-        import firmware_py.process  # noqa: F401
 
 
 def _serve(args: argparse.Namespace) -> int:
-    from fcsim.scenarios import SCENARIOS
     from fcsim.sitl.launcher import Instance, InstanceConfig, LaunchError
     from fcsim.sitl.pacing import parse_speed
 
@@ -142,8 +141,11 @@ def _serve(args: argparse.Namespace) -> int:
     if args.plant is not None:
         check_vehicle(args.plant)
         args.plant = str(Path(args.plant).resolve()) if Path(args.plant).suffix == ".toml" else args.plant
-    if args.scenario and args.scenario not in SCENARIOS:
-        raise CommandError(f"unknown scenario {args.scenario!r}; available: {', '.join(SCENARIOS)}")
+    if args.scenario:
+        from fcsim.scenarios import SCENARIOS
+
+        if args.scenario not in SCENARIOS:
+            raise CommandError(f"unknown scenario {args.scenario!r}; available: {', '.join(SCENARIOS)}")
     if not 0 <= args.seed < 2**32:
         raise CommandError(f"--seed {args.seed}: expected a whole number within 0..{2**32 - 1}")
     _check_mavlink_options(args)

@@ -15,17 +15,17 @@ import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from fcsim.flightlog import FlightLog
-from fcsim.physics.simulator import Touchdown
-from fcsim.scenarios import Scenario
 from fcsim.sitl import credentials
 from fcsim.sitl.signals import stops_held
-from firmware_py.airframe import Airframe, airframe_toml
-from firmware_py.script import CommandScript
 from firmware_py.service import die_with_parent
 from firmware_py.transport import PortInUse, check_port_free, key, unix_endpoint, zenoh_port
 from firmware_py.zenoh_auth import runtime_dir
+
+if TYPE_CHECKING:  # the service needs none of these (the launcher of `fcsim sitl` stays light): scenarios do
+    from fcsim.scenarios import Scenario
+    from firmware_py.airframe import Airframe
 
 STOP_GRACE_S = 3.0
 STACK_DUMP_S = 0.3  # time given to a process that would not stop to print its stacks before SIGKILL
@@ -121,12 +121,15 @@ class Instance:
         common = ["--instance", str(c.instance), "--vehicle", c.vehicle, "--controller", c.controller,
                   "--mode", c.mode, "--zenoh-credentials", str(self.credentials)]
         fc_cmd = [sys.executable, "-m", "firmware_py.process", *common, *c.fc_args]
+        if c.speed.strip().lower() != "max":
+            fc_cmd.append("--no-spin")  # the physics paces: a frame comes every 2 ms / speed, no use spinning
         phys_cmd = [sys.executable, "-m", "fcsim.sitl.physics_process", *common, "--seed", str(c.seed),
                     "--speed", c.speed]
         if c.plant:
             phys_cmd += ["--plant", c.plant]
         if c.scenario:
             from fcsim.scenarios import SCENARIOS, controller_commands, scenario_to_json
+            from firmware_py.script import CommandScript
 
             scenario = SCENARIOS[c.scenario] if isinstance(c.scenario, str) else c.scenario
             script = self.workdir / f"instance{c.instance}_script.json"
@@ -234,7 +237,10 @@ def run_in_processes(scenario: str | Scenario, *, controller: str = "lqi", vehic
                      plant: Airframe | None = None):
     """Fly a scenario (a name or a Scenario) through the two SITL processes in lockstep; returns a
     fcsim.runner.RunResult. plant: the vehicle the physics flies, if not `vehicle` (the flight controller's)."""
+    from fcsim.flightlog import FlightLog
+    from fcsim.physics.simulator import Touchdown
     from fcsim.runner import RunOutcome, RunResult
+    from firmware_py.airframe import airframe_toml
 
     with tempfile.TemporaryDirectory(prefix="fcsim-sitl-") as tmp:
         log_path = Path(tmp) / "flight.npz"

@@ -85,7 +85,7 @@ class PhysicsProcess:
         self.session = instance_session(args.instance, "physics", lockstep=args.mode == "lockstep",
                                         credentials=args.zenoh_credentials or default_directory(args.instance))
         self.put_sensors = publisher(self.session, key(args.instance, "sensors"))
-        self.actuators = FrameInbox(self.session, key(args.instance, "actuators"))
+        self.actuators = FrameInbox(self.session, key(args.instance, "actuators"), spin=math.isinf(args.speed))
         self.faults = Inbox(self.session, key(args.instance, "faults"))
         self.events = Inbox(self.session, key(args.instance, "events"))
         self.truth = LatestPublisher(self.session, key(args.instance, "truth"))

@@ -34,7 +34,6 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import brentq, root
 
 from firmware_py.airframe import ROTOR_COUNT, ROTOR_SPIN_SIGNS, Airframe
 from firmware_py.control.attitude import cross
@@ -354,6 +353,8 @@ def _solve_at(problem: _Problem, inertia: np.ndarray, rho: float, x0: np.ndarray
     def residual(x: np.ndarray) -> np.ndarray:
         return _residual(problem, inertia, rho, x)
 
+    from scipy.optimize import root  # here: a flight controller booting from design_cache never imports it
+
     scale = np.array([max(abs(x0[0]), 1.0), *([max(float(np.linalg.norm(x0[1:])), 1.0)] * 3)])
     sol = root(lambda z: residual(z * scale), x0 / scale, method="hybr", options={"xtol": 1e-14})
     x = sol.x * scale
@@ -409,6 +410,8 @@ def _diagonal_closed_form(problem: _Problem, rho: float) -> np.ndarray:
         high *= 2.0
     else:
         raise HoverError("no relaxed hover: the spin axis cannot be made vertical enough (diagonal inertia)")
+    from scipy.optimize import brentq
+
     f_a = brentq(vertical_excess, low, high, xtol=1e-14, rtol=1e-14)
     return np.concatenate([[f_a], rates(f_a)])
 

@@ -487,12 +487,25 @@ class ControllerLibrary:
         found.reset()
         return found
 
-    def design_all(self) -> list[ReducedAttitudeController]:
-        """Design every survivable case now (boot time); returns the controllers of those that have one."""
+    def design_all(self, cached: bool = False) -> list[ReducedAttitudeController]:
+        """Design every survivable case now (boot time); returns the controllers of those that have one.
+        cached: take the designs from firmware_py.control.design_cache when it holds them (bit-identical to
+        designing them), and store them there otherwise."""
+        from firmware_py.control import design_cache
+
+        key = loaded = None
+        if cached and not self._designed:
+            key = design_cache.design_key(_airframe_key(self.airframe), self.settings, self.dt, self.SURVIVABLE)
+            stored = design_cache.load(key)
+            if isinstance(stored, dict):
+                self._designed.update(stored)
+                loaded = key
         out = []
         for failed in self.SURVIVABLE:
             try:
                 out.append(self.get(frozenset(failed)))
             except HoverError:
                 continue
+        if key is not None and loaded is None:
+            design_cache.store(key, self._designed)
         return out

@@ -14,7 +14,6 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
-from scipy.optimize import fsolve
 
 from firmware_py.airframe import Airframe
 from firmware_py.control.attitude import cross
@@ -86,6 +85,8 @@ def quasi_hover(airframe: Airframe, hover: RelaxedHover, spin_rate: float, rho: 
         norm = np.linalg.norm(omega)
         n_z = abs(r) / norm if norm > 1e-12 else 1.0
         return np.array([*(transverse / (airframe.arm_length_m * weight)), (thrust.sum() * n_z - weight) / weight])
+
+    from scipy.optimize import fsolve  # here: a flight controller booting from design_cache never imports it
 
     x0 = np.array([weight / pattern.sum(), 0.0, 0.0])
     x, _, _, msg = fsolve(residual, x0, full_output=True, xtol=1e-12)

@@ -58,12 +58,19 @@ class Autopilot:
         self.cruise_speed_m_s: float | None = None  # DO_CHANGE_SPEED (until restart); None: MPC_XY_CRUISE
         self.mission_seq = 0  # MAVLink seq of the mission item being (or last) flown; len(mission) when done
         self.failsafes = Failsafes()  # on the wall clock: a ground station's silences are measured there
+        self._settings_version = -1  # ParamStore.version the settings below were read at (-1: not yet)
+        self._settings = self._failsafe_settings()
+        self._cruise_param_m_s = float(self.params.get("MPC_XY_CRUISE"))
 
     # --- between ticks ----------------------------------------------------------------------------------
     def service(self) -> None:
         c = self.fc.commander
-        c.disarm_after_landing_s = float(self.params.get("COM_DISARM_LAND"))
-        c.cruise_speed_m_s = self.cruise_speed_m_s or float(self.params.get("MPC_XY_CRUISE"))
+        if self._settings_version != self.params.version:  # read the parameters again only after a change
+            self._settings_version = self.params.version
+            self._settings = self._failsafe_settings()
+            self._cruise_param_m_s = float(self.params.get("MPC_XY_CRUISE"))
+            c.disarm_after_landing_s = float(self.params.get("COM_DISARM_LAND"))
+        c.cruise_speed_m_s = self.cruise_speed_m_s or self._cruise_param_m_s
         for req in self.bridge.take_requests():
             result, text = self.execute(req.verb, *req.args)
             if text:
@@ -320,7 +327,7 @@ class Autopilot:
 
     def _failsafes(self) -> None:
         c = self.fc.commander
-        triggers = self.failsafes.check(c.mode, c.flying, self._failsafe_settings(),
+        triggers = self.failsafes.check(c.mode, c.flying, self._settings,
                                         self.watch.last_gcs_heartbeat_wall_s, self.watch.last_setpoint_wall_s)
         for trigger in triggers:
             if trigger.loss is LinkLoss.OFFBOARD:

@@ -359,6 +359,7 @@ class MavlinkEndpoint:
 
     def _stream(self, state: VehicleState) -> None:
         t = state.time_s
+        built: dict[str, S.MAVLink_message | None] = {}  # each message built once per state for every link due
         for link in self.links:
             name_of_link = link.config.name
             for name, interval in self.intervals[name_of_link].items():
@@ -367,9 +368,11 @@ class MavlinkEndpoint:
                 if due is not None and t < due:
                     continue
                 self._due[key] = t + interval if due is None or t - due > interval else due + interval
-                msg = telemetry.BUILDERS[name](state, self.ctx)
+                if name not in built:
+                    built[name] = telemetry.BUILDERS[name](state, self.ctx)
+                msg = built[name]
                 if msg is not None:
-                    link.send(msg)
+                    link.send(msg)  # packed per link: its own sequence number and signature
         for seq in self.bridge.take_reached():
             for link in self.links:
                 link.send(S.MAVLink_mission_item_reached_message(seq))

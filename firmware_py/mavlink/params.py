@@ -197,6 +197,7 @@ class ParamStore:
                 raise ValueError(f"{name} is not read-only; only read-only parameters can be fixed")
             self._defaults[_INDEX[name]] = spec.validate(value)
         self._values = list(self._defaults)
+        self.version = 0  # counts the changes of any value (load, set): readers may cache what they derive from it
         self.on_change: Callable[[str, Value], None] | None = None
         self._writer: WriteBehind | None = None
 
@@ -206,6 +207,7 @@ class ParamStore:
         (``param_file.move_aside``) and replaced by a clean one."""
         with self._lock:
             self._values = list(self._defaults)
+            self.version += 1
             if self.path is None:
                 return []
             remove_stale_temporaries(self.path)  # a save killed midway; the file itself is whole (os.replace)
@@ -218,6 +220,7 @@ class ParamStore:
                     continue
                 try:
                     self._values[_INDEX[name]] = spec.validate(value)
+                    self.version += 1
                 except ParamError as exc:
                     warnings.append(f"parameter file {self.path}: {exc}; using the default {_fmt(spec.default)}")
             if warnings and self.path.exists():
@@ -257,7 +260,9 @@ class ParamStore:
 
     def get(self, name: str) -> Value:
         """Current value of ``name`` (in its unit)."""
-        i = _INDEX[spec_for(name).name]
+        i = _INDEX.get(name)
+        if i is None:  # a raw param_id with trailing NULs, or no such name (ParamError)
+            i = _INDEX[spec_for(name).name]
         with self._lock:
             return self._values[i]
 
@@ -278,6 +283,7 @@ class ParamStore:
                 except OSError as exc:
                     raise ParamError(f"{spec.name} not changed: could not save {self.path} ({exc})") from exc
             self._values[i] = stored
+            self.version += changed
         if changed and self.on_change is not None:
             self.on_change(spec.name, stored)
         return stored
