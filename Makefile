@@ -3,6 +3,8 @@ PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
+# The modules with real-time tests (run alone after the rest): collecting only them saves collecting the suite again.
+REALTIME_TESTS := $(shell grep -l 'mark.realtime' tests/test_*.py)
 export OPENBLAS_NUM_THREADS := 1
 export OMP_NUM_THREADS := 1
 export MPLBACKEND := Agg
@@ -30,7 +32,7 @@ paper: $(STAMP)
 test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -n 2 --dist loadfile -m "not realtime"
-	$(BIN)/python -m pytest -m realtime
+	$(BIN)/python -m pytest -m realtime $(REALTIME_TESTS)
 
 # ruff, the layering contracts (pyproject.toml [tool.importlinter]; the suite checks them too), the Dockerfile.
 lint: $(STAMP)

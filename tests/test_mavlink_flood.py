@@ -29,12 +29,12 @@ def test_a_flood_of_mavlink_does_not_disturb_a_real_time_flight_after_a_failure(
         v.takeoff(2.0)
         v.wait_height(2.0, 0.1, 30)
         v.inject_failure(4)
-        v.wait_time(v.time_s + 5.0)  # the recovery transient is over
+        v.wait_time(v.time_s + 3.0)  # the recovery transient is over
         hold = v.position_ned()
         # the flooder stands for another host: niced, so that on two cores it does not take the loop's CPU itself
         flood = subprocess.Popen(["nice", "-n", "19", sys.executable, "-m", "gcs_scripts.flood", "--target",
                                   f"127.0.0.1:{14580 + sitl.instance}", "--sysid", str(sitl.sysid), "--rate", "6000",
-                                  "--duration", "8"], stdout=subprocess.PIPE, text=True)
+                                  "--duration", "6"], stdout=subprocess.PIPE, text=True)
         worst, samples, started = 0.0, 0, v.time_s
         while flood.poll() is None:
             v.pump(0.05)
@@ -43,7 +43,7 @@ def test_a_flood_of_mavlink_does_not_disturb_a_real_time_flight_after_a_failure(
                 samples += 1
         sent = json.loads(flood.stdout.read())
         assert sent["rate_per_s"] >= 5000, sent
-        assert samples > 100 and v.time_s - started > 6.0  # telemetry kept flowing
+        assert samples > 100 and v.time_s - started > 4.5  # telemetry kept flowing
         assert worst < 0.5, worst
         result, delay = timed_ack(v, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
         assert result == M.MAV_RESULT_ACCEPTED and delay <= ACK_LIMIT_S

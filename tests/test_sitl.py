@@ -7,6 +7,7 @@ wire-frame unit tests at the end need no process.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -44,6 +45,8 @@ from conftest import (
 
 from fcsim import metrics
 from fcsim.cli import main as fcsim_main
+from fcsim.runner import run_scenario
+from fcsim.scenarios import SCENARIOS
 from fcsim.sitl.launcher import run_in_processes
 from firmware_py import wire
 from firmware_py.events import Event, EventKind
@@ -78,14 +81,17 @@ def test_lockstep_processes_match_in_process_runner(instances, flights, scenario
     assert not instance_pids(instance)
 
 
-def test_three_instances_at_once_match_a_solo_run(instances, flights):
+def test_three_instances_at_once_match_a_solo_run(instances):
     numbers = [instances() for _ in range(3)]
-    solo = flights("paper-case1")[0]
+    # paper-case1's first 9 s (the failure at 1 s, the step north at 8 s): what the three share is the machine, so the
+    # scenario's last 16 s would add time, not evidence
+    scenario = dataclasses.replace(SCENARIOS["paper-case1"], name="paper-case1-9s", duration_s=9.0)
+    solo = run_scenario(scenario)
     results: dict[int, object] = {}
 
     def fly(n: int) -> None:
         try:
-            results[n] = run_in_processes("paper-case1", instance=n, speed="max", stderr=subprocess.DEVNULL)
+            results[n] = run_in_processes(scenario, instance=n, speed="max", stderr=subprocess.DEVNULL)
         except Exception as exc:  # reported below, in the test's thread
             results[n] = exc
 
@@ -95,7 +101,7 @@ def test_three_instances_at_once_match_a_solo_run(instances, flights):
         t.start()
     for t in threads:
         t.join(timeout=180)
-    print(f"\nthree instances of paper-case1 at once: {time.perf_counter() - started:.1f} s wall")
+    print(f"\nthree instances of paper-case1 (9 s) at once: {time.perf_counter() - started:.1f} s wall")
     for n in numbers:
         run = results.get(n)
         assert not isinstance(run, Exception) and run is not None, f"instance {n}: {run!r}"
