@@ -108,8 +108,11 @@ def test_param_request_list_floods_are_not_amplified(ground_sitl):
         if i % 10 == 0:
             time.sleep(0.001)
     names: set[str] = set()
-    end = time.monotonic() + 1.0  # the last list goes out in full
-    while time.monotonic() < end:
+    every = {spec.name for spec in PARAMETERS}
+    # The last list goes out in full: wait for it (an endpoint starved on a loaded machine still has datagrams to
+    # read; seen: 1.5 s), the count below then covering the whole time.
+    end = time.monotonic() + 10.0
+    while names != every and time.monotonic() < end:
         try:
             data = sock.recv(65535)
         except TimeoutError:
@@ -121,7 +124,7 @@ def test_param_request_list_floods_are_not_amplified(ground_sitl):
     took = time.monotonic() - started
     sock.close()
     print(f"\n3300 PARAM_REQUEST_LIST datagrams in {took:.2f} s drew {values} PARAM_VALUE")
-    assert names == {spec.name for spec in PARAMETERS}  # the list still comes whole
+    assert names == every  # the list still comes whole
     assert values <= LIST_RATE_HZ * took + len(PARAMETERS), values
     assert values < 3300  # fewer replies than requests: no amplification at all
 
