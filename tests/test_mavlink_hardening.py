@@ -97,30 +97,40 @@ def test_param_request_list_floods_are_not_amplified(ground_sitl):
     request = M.MAVLink_param_request_list_message(ground_sitl.sysid, 1).pack(mav)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", 0))
-    sock.settimeout(0.01)
     target = ("127.0.0.1", API_LOCAL_BASE + ground_sitl.instance)
     parser = M.MAVLink(None)
     parser.robust_parsing = True
     values = 0
+    names: set[str] = set()
+    every = {spec.name for spec in PARAMETERS}
+
+    def read(timeout_s: float) -> None:
+        """Take what has arrived (waiting up to timeout_s for it): replies are read while the flood goes out, or the
+        socket's buffer fills with the early ones and drops the last list (seen once under load)."""
+        nonlocal values
+        sock.settimeout(timeout_s)
+        while True:
+            try:
+                data = sock.recv(65535)
+            except (TimeoutError, BlockingIOError):
+                return
+            for msg in parser.parse_buffer(data) or []:
+                if msg.get_type() == "PARAM_VALUE":
+                    values += 1
+                    names.add(msg.param_id)
+            sock.settimeout(0.0)
+
     started = time.monotonic()
     for i in range(3300):
         sock.sendto(request, target)
         if i % 10 == 0:
             time.sleep(0.001)
-    names: set[str] = set()
-    every = {spec.name for spec in PARAMETERS}
-    # The last list goes out in full: wait for it (an endpoint starved on a loaded machine still has datagrams to
-    # read; seen: 1.5 s), the count below then covering the whole time.
-    end = time.monotonic() + 10.0
-    while names != every and time.monotonic() < end:
-        try:
-            data = sock.recv(65535)
-        except TimeoutError:
-            continue
-        for msg in parser.parse_buffer(data) or []:
-            if msg.get_type() == "PARAM_VALUE":
-                values += 1
-                names.add(msg.param_id)
+            read(0.0)
+    # The last list goes out in full: count for 1 s more, and on until it has (an endpoint starved on a loaded
+    # machine still has requests to read; seen: 1.5 s), at most 10 s.
+    quiet, end = time.monotonic() + 1.0, time.monotonic() + 10.0
+    while (names != every or time.monotonic() < quiet) and time.monotonic() < end:
+        read(0.01)
     took = time.monotonic() - started
     sock.close()
     print(f"\n3300 PARAM_REQUEST_LIST datagrams in {took:.2f} s drew {values} PARAM_VALUE")
