@@ -7,6 +7,7 @@ If one child exits unexpectedly, the other is stopped and the launcher reports w
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 import signal
 import subprocess
@@ -18,6 +19,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from fcsim.sitl import credentials
+from fcsim.sitl.pacing import parse_speed
 from fcsim.sitl.signals import stops_held
 from firmware_py.service import die_with_parent
 from firmware_py.transport import PortInUse, check_port_free, key, unix_endpoint, zenoh_port
@@ -121,7 +123,7 @@ class Instance:
         common = ["--instance", str(c.instance), "--vehicle", c.vehicle, "--controller", c.controller,
                   "--mode", c.mode, "--zenoh-credentials", str(self.credentials)]
         fc_cmd = [sys.executable, "-m", "firmware_py.process", *common, *c.fc_args]
-        if c.speed.strip().lower() != "max":
+        if not math.isinf(parse_speed(c.speed)):
             fc_cmd.append("--no-spin")  # the physics paces: a frame comes every 2 ms / speed, no use spinning
         phys_cmd = [sys.executable, "-m", "fcsim.sitl.physics_process", *common, "--seed", str(c.seed),
                     "--speed", c.speed]

@@ -493,19 +493,19 @@ class ControllerLibrary:
         designing them), and store them there otherwise."""
         from firmware_py.control import design_cache
 
-        key = loaded = None
+        key = None  # where to store the designs done below (None: nothing to store)
         if cached and not self._designed:
             key = design_cache.design_key(_airframe_key(self.airframe), self.settings, self.dt, self.SURVIVABLE)
             stored = design_cache.load(key)
             if isinstance(stored, dict):
                 self._designed.update(stored)
-                loaded = key
+                key = None
         out = []
         for failed in self.SURVIVABLE:
             try:
                 out.append(self.get(frozenset(failed)))
             except HoverError:
                 continue
-        if key is not None and loaded is None:
+        if key is not None:
             design_cache.store(key, self._designed)
         return out
