@@ -47,14 +47,14 @@ def cache_directory() -> Path | None:
 @lru_cache(maxsize=1)
 def code_fingerprint() -> str:
     """SHA-256 of the design code's bytes and of the numerical libraries' versions."""
+    from importlib.metadata import PackageNotFoundError, version  # not `import osqp`: an LQI boot never needs it
+
     import numpy
     import scipy
 
     try:
-        import osqp
-
-        osqp_version = getattr(osqp, "__version__", "?")
-    except ImportError:  # pragma: no cover - a dependency of the project
+        osqp_version = version("osqp")
+    except PackageNotFoundError:  # pragma: no cover - a dependency of the project
         osqp_version = "absent"
     digest = hashlib.sha256()
     for pattern in _SOURCES:

@@ -6,7 +6,8 @@ discretised with a zero-order hold at the controller period.
 
 The discrete Riccati equation is solved by scipy.linalg (the same computation python-control's dlqr makes without
 slycot, to the bit; test_linearize checks it against control.dlqr): importing python-control (and scipy.signal)
-costs about a second, more than a whole flight.
+costs about a second, more than a whole flight. scipy.linalg itself is imported by the functions that use it: a
+flight controller whose designs come from firmware_py.control.design_cache never imports it (0.2 s at every boot).
 """
 
 from __future__ import annotations
@@ -14,7 +15,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import expm, solve, solve_discrete_are
 
 
 @dataclass(frozen=True)
@@ -42,6 +42,8 @@ def bryson_weights(
 
 def discretise(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """Zero-order-hold discretisation of x_dot = A x + B u at period dt (s)."""
+    from scipy.linalg import expm
+
     n, m = B.shape
     block = np.vstack((np.hstack((A, B)), np.zeros((m, n + m))))  # exp([[A, B], [0, 0]] dt) = [[Ad, Bd], [0, I]]
     ms = expm(dt * block)[:n, :]
@@ -50,6 +52,8 @@ def discretise(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.
 
 def design_lqi(Ad: np.ndarray, Bd: np.ndarray, Q: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Discrete LQR gain K (u = -K x) and the Riccati solution P (terminal cost for the MPC)."""
+    from scipy.linalg import solve, solve_discrete_are
+
     A, B = np.array(Ad, ndmin=2, dtype=float), np.array(Bd, ndmin=2, dtype=float)
     Q, R = np.array(Q, ndmin=2, dtype=float), np.array(R, ndmin=2, dtype=float)
     cross = np.zeros((Q.shape[0], R.shape[1]))

@@ -8,7 +8,8 @@ opposite rotor's own limits).
 
 The tracking cost (paper J1) is the Q term on the deviation from the equilibrium that the desired axis
 defines; the terminal cost (J2) uses the Riccati solution P, so the MPC equals the LQI when no limit is
-active. Only the linear term and the bounds change between solves: the factorisation is reused.
+active. Only the linear term and the bounds change between solves: the factorisation is reused. OSQP and
+scipy.sparse are imported where a solver is built: an LQI flight controller never imports them.
 """
 
 from __future__ import annotations
@@ -16,8 +17,6 @@ from __future__ import annotations
 import time
 
 import numpy as np
-import osqp
-import scipy.sparse as sp
 
 
 class ReducedAttitudeMPC:
@@ -26,6 +25,8 @@ class ReducedAttitudeMPC:
     def __init__(
         self, Ad: np.ndarray, Bd: np.ndarray, Q: np.ndarray, R: np.ndarray, P: np.ndarray, horizon: int
     ) -> None:
+        import scipy.sparse as sp
+
         n, m = Bd.shape
         self.n, self.m, self.N = n, m, horizon
         Phi = np.zeros((horizon * n, n))
@@ -53,6 +54,9 @@ class ReducedAttitudeMPC:
 
     def reset(self) -> None:
         """A fresh solver: no warm start, no statistics (so every flight is reproducible on its own)."""
+        import osqp
+        import scipy.sparse as sp
+
         n_var = self.N * self.m
         self.solver = osqp.OSQP()
         self.solver.setup(
