@@ -3,6 +3,8 @@ both ends in this process over a real socket pair."""
 
 from __future__ import annotations
 
+import dataclasses
+import pickle
 import time
 
 import numpy as np
@@ -10,7 +12,7 @@ import pytest
 
 from firmware_py.commander import FlightMode, LandedState
 from firmware_py.control.phase import Phase
-from firmware_py.frames import ActuatorFrame, SensorFrame
+from firmware_py.frames import ActuatorFrame, SensorFrame, TruthFrame
 from firmware_py.mavlink import relay
 from firmware_py.mavlink.bridge import Request, VehicleState
 from firmware_py.mavlink.commands import ACK_DEADLINE_S
@@ -100,6 +102,34 @@ def test_the_state_is_sent_when_due_in_sim_time_and_only_the_newest_is_read(pair
     settle()
     endpoint.pump()
     assert endpoint.state is not None and endpoint.state.time_s == pytest.approx(0.09)
+
+
+def assert_same(a: object, b: object) -> None:
+    """Equal field by field, recursively; arrays of the same dtype, shape and bytes, and writable."""
+    assert type(a) is type(b), (a, b)
+    if dataclasses.is_dataclass(a):
+        for f in dataclasses.fields(a):
+            assert_same(getattr(a, f.name), getattr(b, f.name))
+    elif isinstance(a, np.ndarray):
+        assert (a.dtype, a.shape, a.tobytes()) == (b.dtype, b.shape, b.tobytes()) and b.flags.writeable, (a, b)
+    else:
+        assert a == b, (a, b)
+
+
+@pytest.mark.parametrize("with_truth", [False, True])
+def test_a_vehicle_state_crosses_bit_for_bit(with_truth: bool):
+    """VehicleState pickles as one buffer of its arrays' values (bridge.py): every field comes back the same, to the
+    bit, with and without the physics' ground truth."""
+    rng = np.random.default_rng(3)
+    arrays = lambda *sizes: [rng.normal(size=n) for n in sizes]  # noqa: E731
+    sensor = SensorFrame(1234, 2.468, *arrays(3, 3, 4, 3, 3, 4))
+    act = ActuatorFrame(1234, *arrays(4), True, True, FlightMode.HOLD.code, int(Configuration.ONE_ROTOR_LOST),
+                        *arrays(3, 3, 4))
+    truth = TruthFrame(1233, 2.466, *arrays(3, 3, 4, 3, 3, 4)) if with_truth else None
+    original = VehicleState(sensor, act, FlightMode.HOLD, LandedState.IN_AIR, Configuration.ONE_ROTOR_LOST,
+                            Phase.REDUCED, frozenset({4}), *arrays(3), 0.1, *arrays(3), 2, False,
+                            "rotor 4 lost", 3.8, Px4Mode.LOITER, truth, (1.0, 0.9, 1.0, 0.0), (0.0, 0.01, 0.0, 0.0))
+    assert_same(original, pickle.loads(pickle.dumps(original, protocol=pickle.HIGHEST_PROTOCOL)))
 
 
 def test_events_reached_items_parameters_and_link_times_cross(pair):

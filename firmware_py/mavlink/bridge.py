@@ -11,6 +11,7 @@ from __future__ import annotations
 import queue
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from itertools import accumulate
 
 import numpy as np
 
@@ -54,6 +55,49 @@ class VehicleState:
     @property
     def armed(self) -> bool:
         return self.actuators.armed
+
+    def __reduce__(self) -> tuple:
+        """Pickled (relay.py, 100 states per second of sim time) as one buffer of all its arrays' float64 values
+        and a tuple of everything else: pickling its 18 small arrays one by one cost the two processes about
+        0.2 ms a state. Unpickled bit for bit, each array a view of one fresh (writable) array."""
+        s, a, t = self.sensor, self.actuators, self.truth
+        arrays = [*_frame_arrays(s, _STATE_ARRAYS), *_frame_arrays(a, _ACTUATOR_ARRAYS), self.home, self.target]
+        if t is not None:
+            arrays += _frame_arrays(t, _STATE_ARRAYS)
+        floats = np.concatenate(arrays, dtype=np.float64).tobytes()
+        sizes = tuple(len(x) for x in arrays)
+        rest = (s.seq, s.time_s, a.seq, a.armed, a.flying, a.mode, a.configuration,
+                None if t is None else (t.seq, t.time_s), self.failed_rotors, self.ground_z_m, self.mission_seq,
+                self.prearm_ok, self.prearm_reason, self.thrust_max_n, self.effectiveness, self.effectiveness_std,
+                *(member.name for member in (self.mode, self.landed_state, self.configuration, self.phase,
+                                             self.px4_mode)))  # names: an enum member by reference costs more
+        return _unpickle_state, (floats, sizes, rest)
+
+
+_STATE_ARRAYS = ("position_m", "velocity_m_s", "attitude", "angular_rate_rad_s", "specific_force_m_s2",
+                 "rotor_speed_rad_s")  # SensorFrame's and TruthFrame's, in their order
+_ACTUATOR_ARRAYS = ("thrust_cmd_n", "n_body", "n_bar", "effectiveness")
+
+
+def _frame_arrays(frame: object, names: tuple[str, ...]) -> list[np.ndarray]:
+    return [getattr(frame, name) for name in names]
+
+
+def _unpickle_state(floats: bytes, sizes: tuple[int, ...], rest: tuple) -> VehicleState:
+    """The VehicleState VehicleState.__reduce__ packed."""
+    values = np.frombuffer(floats, dtype=np.float64).copy()
+    ends = accumulate(sizes)
+    arrays = [values[end - n:end] for n, end in zip(sizes, ends, strict=True)]
+    (seq, time_s, act_seq, armed, flying, mode_code, config_code, truth_header, *fields) = rest
+    sensor = SensorFrame(seq, time_s, *arrays[0:6])
+    thrust, n_body, n_bar, effectiveness = arrays[6:10]
+    actuators = ActuatorFrame(act_seq, thrust, armed, flying, mode_code, config_code, n_body, n_bar, effectiveness)
+    truth = None if truth_header is None else TruthFrame(*truth_header, *arrays[12:18])
+    (failed_rotors, ground_z_m, mission_seq, prearm_ok, prearm_reason, thrust_max_n, effectiveness_hat,
+     effectiveness_std, mode, landed_state, configuration, phase, px4_mode) = fields
+    return VehicleState(sensor, actuators, FlightMode[mode], LandedState[landed_state], Configuration[configuration],
+                        Phase[phase], failed_rotors, arrays[10], ground_z_m, arrays[11], mission_seq, prearm_ok,
+                        prearm_reason, thrust_max_n, Px4Mode[px4_mode], truth, effectiveness_hat, effectiveness_std)
 
 
 @dataclass
