@@ -25,6 +25,7 @@ import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager, suppress
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pytest
@@ -35,6 +36,9 @@ from firmware_py.frames import ActuatorFrame, SensorFrame
 from firmware_py.motor_faults import MotorFailure, RotorFault
 from firmware_py.transport import Inbox, key, observer_session
 from firmware_py.zenoh_auth import Role, default_directory, load
+
+if TYPE_CHECKING:
+    from fcsim.runner import RunResult
 
 pytest_plugins = ["fcsim.testing"]
 
@@ -241,6 +245,11 @@ def bad_variants(good: bytes, kind: wire.Kind, non_finite: bytes) -> list[tuple[
     ]
 
 
+# --- the run's own temporary directory ---------------------------------------------------------------------------
+def run_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The run's own temporary directory, the same for every xdist worker (popen-gwN/.. under xdist)."""
+    base = tmp_path_factory.getbasetemp()
+    return base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base
 
 
 # --- the flight controllers' boot-time designs: one cache for the whole run, shared by the xdist workers -----------
@@ -248,8 +257,7 @@ def bad_variants(good: bytes, kind: wire.Kind, non_finite: bytes) -> list[tuple[
 def design_cache(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
     """FCSIM_CACHE_DIR for every process the suite starts: a fresh directory of this run (the first instance of a
     vehicle designs, the others load; firmware_py.control.design_cache), never the user's own cache."""
-    base = tmp_path_factory.getbasetemp()
-    root = base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base  # popen-gwN/.. is the run's own
+    root = run_root(tmp_path_factory)
     before = os.environ.get("FCSIM_CACHE_DIR")
     os.environ["FCSIM_CACHE_DIR"] = str(root / "fcsim-cache")
     yield root / "fcsim-cache"
@@ -259,24 +267,35 @@ def design_cache(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
         os.environ["FCSIM_CACHE_DIR"] = before
 
 
-# --- flights flown once per test session ---------------------------------------------------------------------------
-Flight = tuple  # (fcsim.runner.RunResult, the FlightController after the run)
-
-
+# --- flights flown once per test run, shared by the xdist workers ------------------------------------------------
 @pytest.fixture(scope="session")
-def flights() -> Callable[..., Flight]:
-    """fly(scenario, controller="lqi", vehicle="mueller2014", seed=0) -> (run, the flight controller after it): each
-    in-process flight once per session, shared by every test that scores, compares or hashes it."""
+def flights(tmp_path_factory: pytest.TempPathFactory) -> Callable[..., RunResult]:
+    """fly(scenario, controller="lqi", vehicle="mueller2014", seed=0) -> the fcsim.runner.RunResult of that
+    in-process flight, flown once per test run and shared by every test that scores, compares or hashes it: the
+    first worker that needs a flight flies it and stores it (pickled) in the run's temporary directory, the
+    others load it (a lock file keeps a second worker from flying it meanwhile: it waits, then loads)."""
+    import fcntl
+    import pickle
+
     from fcsim.runner import run_scenario
 
-    cache: dict[tuple[str, str, str, int], Flight] = {}
+    store = run_root(tmp_path_factory) / "flights"
+    store.mkdir(exist_ok=True)
+    cache: dict[tuple[str, str, str, int], RunResult] = {}
 
-    def fly(scenario: str, controller: str = "lqi", vehicle: str = "mueller2014", seed: int = 0) -> Flight:
+    def fly(scenario: str, controller: str = "lqi", vehicle: str = "mueller2014", seed: int = 0) -> RunResult:
         key = (scenario, controller, vehicle, seed)
         if key not in cache:
-            seen: list = []
-            run = run_scenario(scenario, controller=controller, vehicle=vehicle, seed=seed, on_controller=seen.append)
-            cache[key] = (run, seen[0])
+            path = store / f"{scenario}_{controller}_{vehicle}_{seed}.pickle"
+            with open(path.with_suffix(".lock"), "w") as lock:
+                fcntl.flock(lock, fcntl.LOCK_EX)
+                if path.exists():
+                    cache[key] = pickle.loads(path.read_bytes())
+                else:
+                    cache[key] = run_scenario(scenario, controller=controller, vehicle=vehicle, seed=seed)
+                    tmp = path.with_suffix(".tmp")
+                    tmp.write_bytes(pickle.dumps(cache[key], protocol=pickle.HIGHEST_PROTOCOL))
+                    tmp.replace(path)
         return cache[key]
 
     return fly

@@ -12,7 +12,6 @@ import math
 
 import numpy as np
 import pytest
-from scipy.integrate import solve_ivp
 
 from fcsim import bifilar
 from fcsim.bifilar import (
@@ -59,6 +58,8 @@ def simulated_period(
 
     upward_zero.direction = 1.0
     t_guess = 4.0 * math.pi * math.sqrt(inertia * length / (mass * G)) / separation  # only sets the horizon
+    from scipy.integrate import solve_ivp  # here, not at collection (half a second per xdist worker)
+
     sol = solve_ivp(rhs, (0.0, 6.5 * t_guess), [amplitude, 0.0], events=upward_zero, rtol=1e-11, atol=1e-14,
                     dense_output=True)
     assert sol.success

@@ -9,7 +9,7 @@
 4. Determinism: the same scenario and seed give a bit-identical log; another seed (sensor noise) does not.
 5. An uncontrollable loss (adjacent rotors) ends in a named outcome with an event saying why.
 
-Each (scenario, controller, vehicle, seed) flies once per session (`flights`).
+Each (scenario, controller, vehicle, seed) flies once per test run (`flights`, shared by the workers).
 """
 
 from __future__ import annotations
@@ -26,14 +26,12 @@ from fcsim.scenarios import SCENARIOS, Failure, Scenario
 from firmware_py.airframe import load_airframe
 from firmware_py.commander import FlightMode
 from firmware_py.control.hover import solve_relaxed_hover
+from firmware_py.events import EventKind
 from firmware_py.flight_controller import ControllerSettings, FlightController
 from firmware_py.supervisor import Configuration
 
 CONTROLLERS = ("lqi", "mpc")
 HOVER_POINT = (0.0, 0.0, 2.0)
-
-Flight = tuple[RunResult, FlightController]
-
 
 def commands(run: RunResult) -> np.ndarray:
     return run.log.columns("cmd1", "cmd2", "cmd3", "cmd4")
@@ -43,21 +41,21 @@ def commands(run: RunResult) -> np.ndarray:
 
 
 def test_paper_case1_mse3_mueller2014(flights) -> None:
-    mse = {c: metrics.score(flights("paper-case1", c)[0].log).mse3 for c in CONTROLLERS}
+    mse = {c: metrics.score(flights("paper-case1", c).log).mse3 for c in CONTROLLERS}
     best, other = sorted(mse.values())
     assert best <= 0.1385, mse  # the paper's best figure (Case I LQI)
     assert other <= 0.18, mse
 
 
 def test_paper_case2_mse3_mueller2014(flights) -> None:
-    mse = {c: metrics.score(flights("paper-case2", c)[0].log).mse3 for c in CONTROLLERS}
+    mse = {c: metrics.score(flights("paper-case2", c).log).mse3 for c in CONTROLLERS}
     assert max(mse.values()) <= 0.20, mse
 
 
 @pytest.mark.parametrize("controller", CONTROLLERS)
 @pytest.mark.parametrize("case", ["paper-case1", "paper-case2"])
 def test_paper_case_flies_within_rotor_limits_mueller2014(flights, case: str, controller: str) -> None:
-    run, _ = flights(case, controller)
+    run = flights(case, controller)
     assert run.outcome is RunOutcome.COMPLETED, run.outcome
     scores = metrics.score(run.log)
     assert scores.complete and scores.samples == 2501
@@ -71,7 +69,7 @@ def test_paper_case_flies_within_rotor_limits_mueller2014(flights, case: str, co
 @pytest.mark.parametrize("controller", CONTROLLERS)
 @pytest.mark.parametrize("case", ["paper-case1", "paper-case2"])
 def test_paper_case_paper_table2(flights, case: str, controller: str) -> None:
-    run, _ = flights(case, controller, "paper_table2")
+    run = flights(case, controller, "paper_table2")
     assert run.outcome is RunOutcome.COMPLETED, run.outcome
     scores = metrics.score(run.log)
     assert scores.mse3 <= 0.35, scores.mse3
@@ -88,10 +86,11 @@ def test_paper_case_paper_table2(flights, case: str, controller: str) -> None:
 def test_holds_hover_point_after_loss(flights, rotors: tuple[int, ...], controller: str) -> None:
     name = f"hover-loss-{'-'.join(map(str, rotors))}"
     assert SCENARIOS[name].actions == (Failure(1.0, rotors),)
-    run, fc = flights(name, controller)
+    run = flights(name, controller)
     assert run.outcome is RunOutcome.COMPLETED, run.outcome
     assert run.log["t"][-1] == pytest.approx(20.0)
-    assert fc.supervisor.failed == frozenset(rotors)
+    lost = run.log.events_of(EventKind.ROTOR_LOST)
+    assert [e.rotors for e in lost] == [frozenset(rotors)], lost  # the flight controller knew them lost, once
     error = metrics.hold_error(run.log, HOVER_POINT, 6.0, 20.0)
     assert error <= 0.5, error
 
@@ -105,10 +104,11 @@ def disarm_time(run: RunResult) -> float:
     return times[0]
 
 
-def assert_landed_and_at_rest(run: RunResult, fc: FlightController) -> None:
-    """LANDED, disarmed, every touchdown gentle, rotors stopped from the disarm on, at rest on the ground."""
+def assert_landed_and_at_rest(run: RunResult) -> None:
+    """LANDED, disarmed (the last mode the flight controller reported), every touchdown gentle, rotors stopped
+    from the disarm on, at rest on the ground."""
     assert run.outcome is RunOutcome.LANDED, run.outcome
-    assert fc.commander.mode is FlightMode.DISARMED
+    assert run.log.events_of(EventKind.MODE)[-1].text == f"mode: {FlightMode.DISARMED.value}"
     assert run.touchdowns, "no touchdown recorded"
     for td in run.touchdowns:  # a drop after an early disarm would show up as a second, harder touchdown
         assert td.vertical_speed_m_s <= 0.5, run.touchdowns
@@ -133,8 +133,8 @@ def assert_landed_and_at_rest(run: RunResult, fc: FlightController) -> None:
 @pytest.mark.parametrize("controller", CONTROLLERS)
 @pytest.mark.parametrize("case", [1, 2])
 def test_safe_landing_after_failure(flights, case: int, controller: str) -> None:
-    run, fc = flights(f"land-case{case}", controller)
-    assert_landed_and_at_rest(run, fc)
+    run = flights(f"land-case{case}", controller)
+    assert_landed_and_at_rest(run)
     failed = (4,) if case == 1 else (2, 4)
     hover = solve_relaxed_hover(load_airframe(run.vehicle), failed, rho=ControllerSettings().rho)
     R = dynamics.rotation_matrix(np.array(run.touchdowns[0].attitude))
@@ -144,10 +144,10 @@ def test_safe_landing_after_failure(flights, case: int, controller: str) -> None
 
 
 def test_nominal_takeoff_and_landing(flights) -> None:
-    run, fc = flights("takeoff-land", "lqi")
+    run = flights("takeoff-land", "lqi")
     assert "mode: taking off" in [e.text for e in run.log.events]
     assert run.log["z"].max() > 1.9
-    assert_landed_and_at_rest(run, fc)
+    assert_landed_and_at_rest(run)
     assert run.touchdowns[0].body_z_tilt_deg <= 5.0
 
 
@@ -155,7 +155,7 @@ def test_nominal_takeoff_and_landing(flights) -> None:
 
 
 def test_same_seed_same_log_other_seed_other_log(flights) -> None:
-    first, _ = flights("hover-loss-2-4", "lqi", seed=0)
+    first = flights("hover-loss-2-4", "lqi", seed=0)
     again = run_scenario("hover-loss-2-4", controller="lqi", seed=0)
     assert np.array_equal(first.log.data, again.log.data)
     assert [(e.time_s, e.text) for e in first.log.events] == [(e.time_s, e.text) for e in again.log.events]
@@ -171,7 +171,7 @@ def test_a_failure_resets_the_controller_prepared_for_it_and_flies_as_one_design
     """prepare() designs every failure's controller at boot (the SITL process does), a failure then resets the
     prepared one instead of designing in a real-time tick: the flight is bit-identical to one whose controller
     was designed at the failure (prepare() has flown each a few ticks: the reset leaves nothing of them)."""
-    designed, _ = flights("hover-loss-4", controller)
+    designed = flights("hover-loss-4", controller)
     seen: list[FlightController] = []
     prepared = run_scenario("hover-loss-4", controller=controller,
                             on_controller=lambda fc: (fc.prepare(), seen.append(fc)))

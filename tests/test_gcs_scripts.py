@@ -79,7 +79,7 @@ def test_fly_paper_reproduces_the_in_process_score(case: int, vehicle: RunningSi
     result = run_script("fly_paper", "--connect", vehicle.pymavlink_url, "--case", str(case), "--json")
     assert result.returncode == EXIT_OK, explain(result)
     flown = json.loads(result.stdout)
-    reference = score(flights(f"paper-case{case}", "lqi")[0].log)
+    reference = score(flights(f"paper-case{case}", "lqi").log)
     assert flown["samples"] == reference.samples == 2501 and flown["complete"]
     assert flown["mse3_m2"] == pytest.approx(reference.mse3, rel=0.10), (flown, reference.mse3)
     # Each axis within 0.02 m^2 of in-process (the x step carries most of the score). Not closer: the MAVLink flight

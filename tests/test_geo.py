@@ -6,7 +6,6 @@ import math
 
 import numpy as np
 import pytest
-from scipy.integrate import quad
 
 from firmware_py.mavlink.geo import (
     DEFAULT_HOME,
@@ -77,6 +76,8 @@ def test_east_offset_is_negative_y_with_prime_vertical_radius() -> None:
 def test_1_km_north_matches_the_meridian_arc_within_1_cm(home: Home) -> None:
     lat0 = math.radians(home.lat_deg)
     lat1, _, _ = global_from_world(home, np.array([1000.0, 0.0, 0.0]))
+    from scipy.integrate import quad  # here, not at collection (half a second per xdist worker)
+
     arc, _ = quad(meridian_radius_m, lat0, math.radians(lat1))
     assert arc == pytest.approx(1000.0, abs=0.01)
 

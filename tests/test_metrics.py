@@ -6,7 +6,6 @@ import math
 
 import numpy as np
 import pytest
-from scipy import integrate, signal
 
 from fcsim import metrics, paper_reference
 from fcsim.flightlog import COLUMNS, INDEX, FlightLog
@@ -46,6 +45,8 @@ def log_times(t_end: float = 25.0, rate: float = LOG_RATE_HZ) -> np.ndarray:
 
 def second_order_via_lsim(t: np.ndarray, ref: np.ndarray) -> np.ndarray:
     """An independent prototype: scipy's state-space simulation, reference held between samples (ZOH)."""
+    from scipy import signal  # here, not at collection: scipy.signal costs every xdist worker about a second
+
     system = signal.lti([WN**2], [1.0, 2 * ZETA * WN, WN**2])
     out = np.empty_like(ref)
     for axis in range(3):
@@ -75,6 +76,8 @@ def perfect_log() -> FlightLog:
 @pytest.mark.parametrize("zeta", [0.3, 0.7, 0.8, 1.0, 1.6])
 @pytest.mark.parametrize("wn", [1.0, 2.0, 3.0])
 def test_prototype_step_cost_matches_numerical_integral(wn: float, zeta: float) -> None:
+    from scipy import integrate
+
     ise, _ = integrate.quad(lambda tau: (1.0 - metrics.second_order_step(tau, wn, zeta)) ** 2, 0, 200,
                             limit=500)
     assert metrics.prototype_step_cost(wn, zeta) == pytest.approx(ise, rel=1e-7)
@@ -82,6 +85,8 @@ def test_prototype_step_cost_matches_numerical_integral(wn: float, zeta: float) 
 
 @pytest.mark.parametrize("zeta", [0.5, 0.8, 1.0, 2.0])
 def test_second_order_step_matches_scipy(zeta: float) -> None:
+    from scipy import signal
+
     tau = np.linspace(0, 10, 2001)
     _, expected = signal.step(signal.lti([WN**2], [1.0, 2 * zeta * WN, WN**2]), T=tau)
     np.testing.assert_allclose(metrics.second_order_step(tau, WN, zeta), expected, atol=1e-9)

@@ -245,14 +245,21 @@ def test_scenario_command_table_and_errors(tmp_path: Path, capsys: pytest.Captur
 
 
 @pytest.fixture(scope="module")
-def paper_json(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, Path]:
+def paper_json(tmp_path_factory: pytest.TempPathFactory, flights) -> tuple[dict, Path]:
     """The whole `fcsim paper --json`, 2 cases x 2 controllers x 2 vehicles flown for real, once for the module:
-    (the printed document, the output directory)."""
+    (the printed document, the output directory). Its eight flights are the run's shared ones (`flights`: the
+    same fcsim.runner.run_scenario calls the command makes, flown once for this module and test_closed_loop.py);
+    `fcsim scenario` tests the progress bar the command flies them with otherwise."""
     from fcsim.cli import main
+    from fcsim.commands import paper
+
+    def fly(case: str, controller: str, vehicle: str, seed: int, label: str | None = None):
+        return flights(case, controller, vehicle, seed)
 
     out = tmp_path_factory.mktemp("paper")
     printed = io.StringIO()
-    with contextlib.redirect_stdout(printed):
+    with pytest.MonkeyPatch.context() as patch, contextlib.redirect_stdout(printed):
+        patch.setattr(paper, "fly", fly)
         assert main(["paper", "--json", "--out", str(out)]) == 0
     return json.loads(printed.getvalue()), out
 

@@ -60,7 +60,7 @@ from firmware_py.zenoh_auth import Role
 @pytest.mark.parametrize(("scenario", "seed", "controller"), [("paper-case1", 0, "lqi"), ("paper-case2", 7, "mpc")])
 def test_lockstep_processes_match_in_process_runner(instances, flights, scenario, seed, controller):
     instance = instances()
-    ref = flights(scenario, controller, seed=seed)[0]
+    ref = flights(scenario, controller, seed=seed)
     started = time.perf_counter()
     run = run_in_processes(scenario, controller=controller, seed=seed, instance=instance, speed="max",
                            stderr=subprocess.DEVNULL)

@@ -34,7 +34,7 @@ def stored() -> dict[str, str]:
 @pytest.mark.parametrize(("scenario", "controller"), FLIGHTS, ids=[f"{s}/{c}" for s, c in FLIGHTS])
 def test_the_trajectory_is_the_stored_one(flights, stored: dict[str, str], scenario: str, controller: str) -> None:
     name = f"{scenario}/{controller}"
-    flown = digest(flights(scenario, controller)[0])
+    flown = digest(flights(scenario, controller))
     if os.environ.get("FCSIM_STORE_TRAJECTORIES") == "1":
         stored[name] = flown
         STORED.write_text(json.dumps(dict(sorted(stored.items())), indent=1) + "\n")
