@@ -163,9 +163,9 @@ def equilibrium_for(vehicle: str, failed: Sequence[int], rho: float = 0.5) -> An
         return None
     try:
         from firmware_py.airframe import load_airframe
-        from firmware_py.control.hover import solve_relaxed_hover
+        from firmware_py.control.hover import cached_relaxed_hover
 
-        return solve_relaxed_hover(load_airframe(vehicle), list(failed), rho=rho)
+        return cached_relaxed_hover(load_airframe(vehicle), failed, rho=rho)
     except (ImportError, ValueError, ArithmeticError, RuntimeError):
         return None
 

@@ -119,7 +119,7 @@ class FlightController:
         """Design the reduced-attitude controllers of every survivable failure now (boot time) and keep them, so a
         failure in flight costs no design time (the relaxed hover and its linearisation took 2-3 ms, more than a
         real-time tick has): a failure then resets its prepared controller. In-process runs may skip this."""
-        designed = self.library.design_all(cached=True)  # firmware_py.control.design_cache: no design at most boots
+        designed = self.library.design_all()  # from firmware_py.control.design_cache at most boots
         self._warm_up_flight()
         hover_force = np.array([0.0, 0.0, self.airframe.weight_n])
         for ctrl in designed:

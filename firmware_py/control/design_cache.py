@@ -1,18 +1,20 @@
-"""A disk cache of the flight controller's boot-time designs (ControllerLibrary.design_all), so that an instance
-starts without redesigning the reduced-attitude controllers of every failure case (about 0.6 s of CPU and the
-import of scipy.optimize, at every boot of every SITL instance).
+"""A disk cache of the reduced-attitude controllers' designs (firmware_py.control.reduced_attitude.ControllerLibrary),
+so that an SITL instance boots, and an in-process flight meets its failure, without designing them again (0.1-0.5 s
+of CPU a failure case and the import of scipy.optimize: at every boot of every instance, in every campaign worker,
+at the failure of every `fcsim scenario`).
 
-One file per design: the designed controllers (pickled, reset, as just built) under a name that is the SHA-256 of
-everything the design depends on: the airframe's values, the controller settings, the tick, the controller kind,
-the bytes of the modules that design and run them (firmware_py/control/*.py and the airframe, units and frames
-modules) and the versions of Python, numpy, scipy and osqp. Any change of any of these is another name, so a
-stored design is always the one a fresh design would give, bit for bit.
+One file per failure case's design: the designed controller (pickled, reset, as just built; or the HoverError that
+says why the case has none), or a relaxed hover alone (the one a run's report shows: hover.cached_relaxed_hover),
+under a name that is the SHA-256 of everything it depends on: the airframe's values, the controller settings, the
+tick, the rotors lost, the bytes of the modules that design and run it (firmware_py/control/*.py and the airframe,
+units and frames modules) and the versions of Python, numpy, scipy and osqp. Any change of any of these is another
+name, so a stored design is always the one a fresh design would give, bit for bit.
 
 Where: $FCSIM_CACHE_DIR/designs, else $XDG_CACHE_HOME/fcsim/designs (~/.cache/fcsim/designs); FCSIM_CACHE_DIR=off
 turns the cache off. The directory and every file in it must belong to this user and be writable by it alone (a
 pickle runs code when loaded): otherwise, or when a file cannot be read or does not load, the design is done
 afresh and nothing breaks. A read-only file system only costs the design time. Controllers that cannot be pickled
-(MPC holds OSQP solvers) are designed at every boot.
+(MPC holds OSQP solvers) are designed every time.
 """
 
 from __future__ import annotations
@@ -24,11 +26,15 @@ import pickle
 import stat
 import sys
 import tempfile
+from collections.abc import Callable
 from functools import lru_cache
 from pathlib import Path
+from typing import Any, TypeVar
+
+T = TypeVar("T")
 
 CACHE_ENV = "FCSIM_CACHE_DIR"
-KEEP_FILES = 32  # designs kept; older ones (other airframes, earlier code) are removed when a new one is stored
+KEEP_FILES = 120  # designs kept (6 failure cases per airframe and settings); older ones are removed as new come
 _PACKAGE = Path(__file__).resolve().parents[1]  # firmware_py/
 _SOURCES = ("control/*.py", "airframe.py", "units.py", "frames.py")
 
@@ -68,6 +74,25 @@ def design_key(*parts: object) -> str:
     """The file name (hex SHA-256) of a design that depends on `parts` (values with a stable repr) and the code."""
     text = repr(parts).encode()
     return hashlib.sha256(code_fingerprint().encode() + b"\0" + text).hexdigest()
+
+
+def airframe_key(airframe: Any) -> tuple:
+    """An airframe's values (a firmware_py.airframe.Airframe), arrays as their bytes: a tuple with a stable repr."""
+    return tuple(
+        v.tobytes() if hasattr(v := getattr(airframe, name), "tobytes") else v for name in airframe.__dataclass_fields__
+    )
+
+
+def cached(parts: tuple, compute: Callable[[], T], expected: type | tuple[type, ...]) -> T:
+    """compute()'s value, taken from the cache when it holds one of type `expected` under design_key(*parts), else
+    computed and stored; an exception from compute() propagates and nothing is stored."""
+    key = design_key(*parts)
+    stored = load(key)
+    if isinstance(stored, expected):
+        return stored  # type: ignore[return-value]
+    value = compute()
+    store(key, value)
+    return value
 
 
 def _private(path: Path) -> bool:

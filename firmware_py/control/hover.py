@@ -144,6 +144,16 @@ def solve_relaxed_hover(
     return _build(problem, rho, x)
 
 
+def cached_relaxed_hover(airframe: Airframe, failed: Sequence[int], rho: float = 0.5) -> RelaxedHover:
+    """solve_relaxed_hover(airframe, failed, rho), taken from firmware_py.control.design_cache when it holds the
+    solution (bit-identical; no import of scipy.optimize), else solved and stored. Raises HoverError as it does."""
+    from firmware_py.control import design_cache
+
+    lost = tuple(sorted(failed))
+    parts = ("relaxed hover", design_cache.airframe_key(airframe), lost, rho)
+    return design_cache.cached(parts, lambda: solve_relaxed_hover(airframe, lost, rho=rho), RelaxedHover)
+
+
 # ---------------------------------------------------------------------------------------------- inputs
 
 

@@ -23,6 +23,7 @@ import numpy as np
 from numba import njit
 
 from firmware_py.airframe import Airframe
+from firmware_py.control import design_cache
 from firmware_py.control.attitude import limit_tilt
 from firmware_py.control.hover import HoverError, RelaxedHover, solve_relaxed_hover
 from firmware_py.control.linearize import is_stabilisable, linearize, with_integrators, with_motor_lag
@@ -238,13 +239,6 @@ def _lqi_step(R, rate, force_world, previous, has_previous, max_tilt_rad, max_st
 _SCHEDULES: dict[tuple, tuple[Family, Family]] = {}
 
 
-def _airframe_key(airframe: Airframe) -> tuple:
-    return tuple(
-        v.tobytes() if isinstance(v := getattr(airframe, name), np.ndarray) else v
-        for name in airframe.__dataclass_fields__
-    )
-
-
 class ReducedAttitudeController:
     """Rotor thrusts (N) from the body attitude, body rates and the demanded force, for one failure case.
 
@@ -273,7 +267,7 @@ class ReducedAttitudeController:
         pair = np.array(sorted(i - 1 for i in hover.pair), dtype=np.int64)
         self._pair = (int(pair[0]), int(pair[1]))
         self._opposite = hover.opposite - 1 if hover.opposite else -1
-        key = (_airframe_key(airframe), hover.failed, hover.rho, dt, kind, t)
+        key = (design_cache.airframe_key(airframe), hover.failed, hover.rho, dt, kind, t)
         if key not in _SCHEDULES:
             T = np.ascontiguousarray(model.allocation)
             spin_grid = np.arange(0.5 * t.schedule.step_rad_s, r_on + 1e-9, t.schedule.step_rad_s)
@@ -457,14 +451,18 @@ class ControllerLibrary:
     A flight controller keeps one; flights that follow each other with the same airframe and settings (the cases of
     a campaign) may share one, so no flight pays the design time (0.1-0.5 s a case on these machines). Flights
     never run at once on one library: a controller handed out belongs to the flight that asked last.
+
+    cached: take a case's design from firmware_py.control.design_cache when it holds it (bit-identical to designing
+    it, and no import of scipy.optimize), and store it there otherwise; False designs every case afresh.
     """
 
     SURVIVABLE = ((1,), (2,), (3,), (4,), (1, 3), (2, 4))  # the failure cases with a relaxed hover in principle
 
-    def __init__(self, airframe: Airframe, settings, dt: float) -> None:
+    def __init__(self, airframe: Airframe, settings, dt: float, cached: bool = True) -> None:
         self.airframe = airframe
         self.settings = settings
         self.dt = dt
+        self.cached = cached
         self._designed: dict[frozenset[int], ReducedAttitudeController | HoverError] = {}
 
     @property
@@ -476,36 +474,34 @@ class ControllerLibrary:
         """The controller of a failure case, reset (HoverError if the case has no relaxed hover)."""
         found = self._designed.get(failed)
         if found is None:
-            try:
-                found = build_reduced_attitude_controller(self.airframe, failed, self.settings, self.dt,
-                                                          kind=self.settings.reduced_attitude)
-            except HoverError as exc:
-                found = exc
-            self._designed[failed] = found
+            found = self._designed[failed] = self._design(failed)
         if isinstance(found, HoverError):
             raise found
         found.reset()
         return found
 
-    def design_all(self, cached: bool = False) -> list[ReducedAttitudeController]:
-        """Design every survivable case now (boot time); returns the controllers of those that have one.
-        cached: take the designs from firmware_py.control.design_cache when it holds them (bit-identical to
-        designing them), and store them there otherwise."""
-        from firmware_py.control import design_cache
+    def _design(self, failed: frozenset[int]) -> ReducedAttitudeController | HoverError:
+        """A failure case's controller, or why it has none: from the disk cache when cached, else designed."""
 
-        key = None  # where to store the designs done below (None: nothing to store)
-        if cached and not self._designed:
-            key = design_cache.design_key(_airframe_key(self.airframe), self.settings, self.dt, self.SURVIVABLE)
-            stored = design_cache.load(key)
-            if isinstance(stored, dict):
-                self._designed.update(stored)
-                key = None
+        def design() -> ReducedAttitudeController | HoverError:
+            try:
+                return build_reduced_attitude_controller(self.airframe, failed, self.settings, self.dt,
+                                                         kind=self.settings.reduced_attitude)
+            except HoverError as exc:
+                return exc
+
+        if not self.cached:
+            return design()
+        # An MPC is designed every time: its OSQP solvers cannot be pickled (design_cache.store says False).
+        parts = (design_cache.airframe_key(self.airframe), self.settings, self.dt, tuple(sorted(failed)))
+        return design_cache.cached(parts, design, (ReducedAttitudeController, HoverError))
+
+    def design_all(self) -> list[ReducedAttitudeController]:
+        """Design every survivable case now (boot time); returns the controllers of those that have one."""
         out = []
         for failed in self.SURVIVABLE:
             try:
                 out.append(self.get(frozenset(failed)))
             except HoverError:
                 continue
-        if key is not None:
-            design_cache.store(key, self._designed)
         return out
