@@ -50,7 +50,7 @@ from firmware_py.mavlink.signing import read_key_file
 from firmware_py.motor_faults import MotorFailure, RotorFault
 from firmware_py.script import CommandScript, ScriptError
 from firmware_py.sequence import LockstepSequence, RealtimeSequence, Verdict
-from firmware_py.service import FrameGate, host_steal_s, serve, settle_memory
+from firmware_py.service import FrameGate, host_steal_s, serve, settle_memory, timing_samples
 from firmware_py.transport import FrameInbox, Inbox, PortInUse, instance_session, key, publisher
 from firmware_py.zenoh_auth import CredentialError, default_directory
 
@@ -105,7 +105,7 @@ class FlightControllerProcess:
         self.physics_lost = False
         self.physics_ended = False  # the physics said the run is over: silence is not a loss
         self.stats: dict[str, float] = {}
-        self.work_times: list[float] = []  # lockstep: from a new sensor frame to its answer sent (s)
+        self.work_times = timing_samples()  # lockstep: from a new sensor frame to its answer sent (s)
 
     def _spawn_endpoint(self, args: argparse.Namespace) -> None:
         sysid = args.instance + 1
@@ -299,13 +299,15 @@ class FlightControllerProcess:
         sequence = RealtimeSequence(period)
         last_wall, last_t = start, 0.0
         ticks = overruns = 0
-        periods: list[float] = []
+        periods = timing_samples()  # the newest tick periods (s), for the jitter's p99
+        worst_jitter = 0.0  # s, over the whole run
         prev = None
         steal_at_start = host_steal_s()
         while not self.stop:
             now = time.monotonic()
             if prev is not None:
                 periods.append(now - prev)
+                worst_jitter = max(worst_jitter, abs(now - prev - period))
             prev = now
             frame = None
             for payload in self.sensors.drain():
@@ -327,6 +329,7 @@ class FlightControllerProcess:
                 if first:  # statistics count from the first answered frame (start-up is not a deadline miss)
                     ticks = overruns = 0
                     periods.clear()
+                    worst_jitter = 0.0
                     next_tick = time.monotonic()
                     steal_at_start = host_steal_s()
             elif sequence.last >= 0:
@@ -348,7 +351,7 @@ class FlightControllerProcess:
             "overruns": overruns,
             "overrun_fraction": overruns / max(ticks, 1),
             "period_jitter_p99_ms": float(np.percentile(jitter, 99) * 1e3),
-            "period_jitter_max_ms": float(jitter.max() * 1e3),
+            "period_jitter_max_ms": worst_jitter * 1e3,
             # CPU time the hypervisor took from this machine meanwhile (null where the kernel does not say)
             "host_steal_s": steal,
         }

@@ -10,7 +10,7 @@ import os
 import resource
 import signal
 import time
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Callable
 from typing import Protocol, TypeVar
 
@@ -86,6 +86,15 @@ def settle_memory() -> None:
     gc.freeze()
     _, older, oldest = gc.get_threshold()
     gc.set_threshold(YOUNG_COLLECTION_EVERY, older, oldest)
+
+
+TIMING_SAMPLES = 1 << 17  # per-tick timings a process keeps for its exit statistics: the last 262 s at 500 Hz
+
+
+def timing_samples() -> deque[float]:
+    """A bounded store of per-tick timings (s), the newest TIMING_SAMPLES: an instance may run for days, and a list
+    would grow by 500 floats (16 kB) a second of sim time in each process, 1.4 GB a day."""
+    return deque(maxlen=TIMING_SAMPLES)
 
 
 REALTIME_PRIORITY = 10  # SCHED_FIFO priority of a real-time loop's thread (1..99; low: the kernel's come first)

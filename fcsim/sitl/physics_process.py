@@ -30,7 +30,7 @@ from fcsim.sitl.pacing import Pacer, parse_speed
 from firmware_py import wire
 from firmware_py.airframe import AirframeError, load_airframe
 from firmware_py.frames import ActuatorFrame
-from firmware_py.service import FrameGate, serve, settle_memory
+from firmware_py.service import FrameGate, serve, settle_memory, timing_samples
 from firmware_py.transport import FrameInbox, Inbox, LatestPublisher, PortInUse, instance_session, key, publisher
 from firmware_py.zenoh_auth import CredentialError, default_directory
 
@@ -94,7 +94,7 @@ class PhysicsProcess:
         self.stop = False
         self._started: float | None = None
         self._ended = False  # the run came to its end (the scenario's, or an outcome such as a crash)
-        self.round_trips: list[float] = []  # wall time from publishing sensors k to receiving actuators k (s)
+        self.round_trips = timing_samples()  # wall time from publishing sensors k to receiving actuators k (s), k > 0
 
     # --- shared per tick ---------------------------------------------------------------------------------
     def _apply_external_faults(self, t: float) -> None:
@@ -163,8 +163,9 @@ class PhysicsProcess:
             self.put_sensors(sensors)
             self._publish_truth(k)
             act = self._await_actuators(k, sensors)
-            self.round_trips.append(time.perf_counter() - sent)
-            if k == 0:
+            if k > 0:  # the first answer waits for the flight controller to start
+                self.round_trips.append(time.perf_counter() - sent)
+            else:
                 self._started = time.monotonic()  # the loop's speed is timed from the first answer
                 pacer = Pacer(self.args.speed)
             if act is None:
@@ -239,7 +240,7 @@ class PhysicsProcess:
         self.truth.close()
         w = self.world
         loop_s = time.monotonic() - self._started if self._started else float("nan")
-        rtt = np.array(self.round_trips[1:]) * 1e3 if len(self.round_trips) > 1 else np.full(1, np.nan)
+        rtt = np.array(self.round_trips) * 1e3 if self.round_trips else np.full(1, np.nan)
         w.log.metadata.update(
             round_trip_ms={
                 "median": float(np.median(rtt)),
