@@ -10,12 +10,15 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 import pytest
 from conftest import REPO, instance_pids, launch_sitl, text, wait_exchanging, wait_for, wait_gone, wait_sitl_up
 
+from fcsim.sitl import credentials
 from fcsim.testing import free_instance
+from firmware_py.zenoh_auth import CredentialsMissing, default_directory, load
 
 
 def health(instance: int, timeout_s: float = 2.0) -> subprocess.CompletedProcess:
@@ -25,9 +28,11 @@ def health(instance: int, timeout_s: float = 2.0) -> subprocess.CompletedProcess
 
 def test_health_turns_unhealthy_when_the_physics_dies_and_the_launcher_waits(tmp_path):
     """The probe starts before the instance, as the image build's warm-up (docker/warm-cache.sh) starts it beside
-    `fcsim sitl`: it waits for the credentials the launcher makes, then for the frames."""
+    `fcsim sitl`, and finds the credentials a killed instance of the same number left behind (planted here; a
+    SIGKILLed launcher cannot remove them): it reconnects once the launcher has replaced them, then sees frames."""
     n = free_instance()
     assert not instance_pids(n)
+    credentials.create(default_directory(n))  # stale: the launcher makes new ones
     early = subprocess.Popen([sys.executable, "-m", "fcsim.cli", "health", "--instance", str(n), "--timeout", "120"],
                              cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     proc, out, err = launch_sitl(n, tmp_path, "--after-failure", "wait", "--no-mavlink")
@@ -67,6 +72,22 @@ def test_health_turns_unhealthy_when_the_physics_dies_and_the_launcher_waits(tmp
     assert stop_s < 15.0  # 0.3 s quiet (6.7 s seen on a loaded machine); docker/test.sh checks docker stop's 5 s
     assert "Traceback" not in text(err)
     wait_gone(n, 3.0)
+
+
+def test_a_probe_waits_for_credentials_not_made_yet(tmp_path):
+    """A probe that looks before the launcher has made the credentials waits for them (until its deadline)."""
+    from fcsim.commands.health import await_credentials
+
+    directory = tmp_path / "instance"
+    maker = threading.Timer(0.3, credentials.create, (directory,))
+    maker.start()
+    try:
+        found = await_credentials(directory, time.monotonic() + 30.0)
+    finally:
+        maker.join()
+    assert found == load(directory)
+    with pytest.raises(CredentialsMissing):
+        await_credentials(tmp_path / "never", time.monotonic() + 0.2)
 
 
 def test_health_fails_fast_with_nothing_running():

@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 
 from fcsim.commands.common import CommandError, env_default
-from firmware_py.zenoh_auth import Credentials, CredentialsMissing, default_directory, load
+from firmware_py.zenoh_auth import CredentialError, Credentials, CredentialsMissing, default_directory, load
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -43,26 +43,51 @@ def await_credentials(directory: Path, deadline: float) -> Credentials:
             time.sleep(0.05)
 
 
+RELOAD_EVERY_S = 0.25  # while frames are missing, the probe looks this often whether the credentials were renewed
+
+
 def probe(instance: int, timeout_s: float, credentials: str | None = None) -> dict[str, float | None]:
     """Seconds (wall) until the first sensor and the first actuator frame arrived, None for one that did not
     arrive within timeout_s (s). The probe's zenoh session connects to 127.0.0.1 at the instance's two ports, as
-    an observer (zenoh_auth: it reads, never writes) with the instance's credentials."""
-    from firmware_py.transport import Inbox, key, observer_session
-
+    an observer (zenoh_auth: it reads, never writes) with the instance's credentials. While a frame is missing it
+    reads the credentials again every RELOAD_EVERY_S and reconnects with new ones: a probe started beside `fcsim
+    sitl` may have read those an instance of the same number left behind (killed, it could not remove them)
+    before the launcher replaced them."""
     started = time.monotonic()
     deadline = started + timeout_s
     arrived: dict[str, float | None] = {"sensors": None, "actuators": None}
-    session = observer_session(instance, await_credentials(Path(credentials) if credentials else
-                                                           default_directory(instance), deadline))
+    directory = Path(credentials) if credentials else default_directory(instance)
+    held: Credentials | None = await_credentials(directory, deadline)
+    while held is not None:
+        held = _listen(instance, held, directory, arrived, started, deadline)
+    return arrived
+
+
+def _listen(instance: int, held: Credentials, directory: Path, arrived: dict[str, float | None], started: float,
+            deadline: float) -> Credentials | None:
+    """Fill `arrived` (s since `started`) until both frames came or the deadline; returns the renewed credentials
+    to listen with instead, if the launcher replaced `held` meanwhile, else None."""
+    from firmware_py.transport import Inbox, key, observer_session
+
+    session = observer_session(instance, held)
     try:
         inboxes = {topic: Inbox(session, key(instance, topic)) for topic in arrived}
+        look_at = time.monotonic() + RELOAD_EVERY_S
         while None in arrived.values() and time.monotonic() < deadline:
             for topic, inbox in inboxes.items():
                 if arrived[topic] is None and inbox.get(0.01) is not None:
                     arrived[topic] = round(time.monotonic() - started, 3)
+            if time.monotonic() >= look_at:
+                look_at += RELOAD_EVERY_S
+                try:
+                    current = load(directory)
+                except CredentialError:  # being replaced, or gone: keep listening with what we hold
+                    continue
+                if current != held:
+                    return current
+        return None
     finally:
         session.close()
-    return arrived
 
 
 def run(args: argparse.Namespace) -> int:
