@@ -6,8 +6,10 @@
 Each instance is started as the tests start one (fcsim.testing.start_sitl: `fcsim sitl`, lockstep at --speed, LQI,
 MAVLink on); "boot" is the CPU time (user + system, /proc/PID/stat) each process has used when the instance is
 ready, "idle" what each uses over the next --idle-s seconds of wall clock, disarmed on the ground, as cores
-(CPU s per wall s). The median over --repeat instances is reported. The test suite is mostly this: about 70
-instances come up in `make test`, and each stands or flies for tens of seconds (benchmarks/RESULTS.md).
+(CPU s per wall s), and how much each process's resident memory grew meanwhile (MB; a long --idle-s at a high
+--speed shows whether it levels off). The median over --repeat instances is reported. The test suite is mostly
+this: about 70 instances come up in `make test`, and each stands or flies for tens of seconds
+(benchmarks/RESULTS.md).
 A measurement, not a test: progress on stderr, the table (or JSON) on stdout.
 """
 
@@ -23,6 +25,7 @@ import time
 from fcsim.testing import instance_processes, start_sitl
 
 PROCESSES = ("launcher", "physics", "fc", "endpoint")
+PARTS = {"boot": "CPU s to come up", "idle": "cores on the ground", "growth": "MB more meanwhile"}
 
 
 def cpu_s(pid: int) -> float:
@@ -32,14 +35,22 @@ def cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+def rss_mb(pid: int) -> float:
+    """Resident memory of a process (MB)."""
+    with open(f"/proc/{pid}/status") as f:
+        return next(int(line.split()[1]) for line in f if line.startswith("VmRSS")) / 1024
+
+
 def measure(speed: str, idle_s: float) -> dict[str, dict[str, float]]:
-    """{"boot": {process: CPU s}, "idle": {process: cores}} of one instance."""
+    """{"boot": {process: CPU s}, "idle": {process: cores}, "growth": {process: MB}} of one instance."""
     with start_sitl(speed=speed) as sitl:
         pids = {**instance_processes(sitl.instance), "launcher": sitl.process.pid}
         boot = {name: cpu_s(pid) for name, pid in pids.items()}
+        memory = {name: rss_mb(pid) for name, pid in pids.items()}
         time.sleep(idle_s)
         idle = {name: (cpu_s(pid) - boot[name]) / idle_s for name, pid in pids.items()}
-    return {"boot": boot, "idle": idle}
+        growth = {name: rss_mb(pid) - memory[name] for name, pid in pids.items()}
+    return {"boot": boot, "idle": idle, "growth": growth}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -58,13 +69,13 @@ def main(argv: list[str] | None = None) -> int:
             print(f"speed {speed}: instance {i + 1}/{args.repeat} ...", file=sys.stderr, flush=True)
             runs.append(measure(speed, args.idle_s))
         results[speed] = {part: {p: statistics.median(r[part][p] for r in runs) for p in PROCESSES}
-                          for part in ("boot", "idle")}
+                          for part in PARTS}
     if args.json:
         print(json.dumps({"idle_s": args.idle_s, "repeat": args.repeat, "speeds": results}, indent=2))
         return 0
     print(f"{'speed':>5}  {'what':<22}" + "".join(f"{p:>10}" for p in PROCESSES) + f"{'total':>10}")
     for speed, r in results.items():
-        for part, unit in (("boot", "CPU s to come up"), ("idle", "cores on the ground")):
+        for part, unit in PARTS.items():
             row = r[part]
             print(f"{speed:>5}  {unit:<22}" + "".join(f"{row[p]:>10.2f}" for p in PROCESSES)
                   + f"{sum(row.values()):>10.2f}")
