@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from firmware_py.airframe import ROTOR_COUNT, ROTOR_SPIN_SIGNS, Airframe
+from firmware_py.control import design_cache
 from firmware_py.control.attitude import cross
 
 SPIN_SIGNS = np.array(ROTOR_SPIN_SIGNS)  # s_i, rotor i's speed sign about +z_B
@@ -147,8 +148,6 @@ def solve_relaxed_hover(
 def cached_relaxed_hover(airframe: Airframe, failed: Sequence[int], rho: float = 0.5) -> RelaxedHover:
     """solve_relaxed_hover(airframe, failed, rho), taken from firmware_py.control.design_cache when it holds the
     solution (bit-identical; no import of scipy.optimize), else solved and stored. Raises HoverError as it does."""
-    from firmware_py.control import design_cache
-
     lost = tuple(sorted(failed))
     parts = ("relaxed hover", design_cache.airframe_key(airframe), lost, rho)
     return design_cache.cached(parts, lambda: solve_relaxed_hover(airframe, lost, rho=rho), RelaxedHover)
