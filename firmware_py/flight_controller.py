@@ -24,9 +24,6 @@ from firmware_py.commander import AttitudeTarget, Commander, CommanderSettings, 
 from firmware_py.control.attitude import (
     AttitudeController,
     AttitudeGains,
-    Mixer,
-    desired_rotation,
-    limit_tilt,
     quat_to_matrix,
     quat_to_matrix_into,
     yaw_of,
@@ -93,7 +90,6 @@ class FlightController:
         self.supervisor = Supervisor()
         self.position = PositionController(s.nominal_position)
         self.attitude = AttitudeController(airframe, s.attitude)
-        self.mixer = Mixer(airframe)
         self.reduced = None  # the ReducedAttitudeController of the active failure configuration
         if library is not None and (library.airframe is not airframe or library.settings != s):
             raise ValueError("the controller library was designed for another airframe or other settings")
@@ -362,14 +358,8 @@ class FlightController:
 
     def _nominal(self, R: np.ndarray, rate: np.ndarray, force: np.ndarray, yaw: float) -> np.ndarray:
         """Rotor thrusts (N) on four rotors for a desired force (N, world) and heading (rad)."""
-        direction = limit_tilt(force, self.settings.attitude.max_tilt_rad)
-        R_des = desired_rotation(direction, yaw)
-        torque = self.attitude.torque(R, rate, R_des)
-        # Thrust along body z whose vertical part matches the demand.
-        total = float(force @ R[:, 2])
-        total = max(total, 0.0)
-        self.n_body = R.T @ direction
-        return self.mixer.mix(total, torque, rate[2], self.health.allocation)
+        thrust, self.n_body = self.attitude.thrusts(R, rate, force, yaw, self.health.allocation)
+        return thrust
 
     def _schedule_position_loop(self, spin_rate: float) -> None:
         """Keep the position loop slower than the reduced-attitude loop at the current spin rate. The frequency

@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 from enum import Enum
 
 import numpy as np
+from numba import njit
 
 from firmware_py.airframe import ROTOR_COUNT, Airframe
 
@@ -52,11 +53,20 @@ def four_rotor_threshold(airframe: Airframe, headroom: float = HEADROOM) -> floa
 
 
 def relative_effectiveness(lam_hat: np.ndarray, alive: np.ndarray) -> np.ndarray:
-    """lambda_hat over the median of the rotors still flying (lost rotors: 0), capped at 1."""
+    """lambda_hat over the median of the rotors still flying (lost rotors: 0), capped at 1 (a new array)."""
+    out = np.empty(ROTOR_COUNT)
+    _relative_effectiveness(lam_hat, alive, out)
+    return out
+
+
+@njit(cache=True)
+def _relative_effectiveness(lam_hat, alive, out):
+    """relative_effectiveness into `out` (4,), compiled (the numpy calls cost more than the arithmetic)."""
     flying = lam_hat[alive]
-    kappa = float(np.median(flying)) if flying.size else 1.0
-    rel = np.where(alive, lam_hat / kappa if kappa > 0.0 else 0.0, 0.0)
-    return np.minimum(rel, 1.0)
+    kappa = np.median(flying) if flying.size else 1.0
+    for i in range(4):
+        rel = (lam_hat[i] / kappa if kappa > 0.0 else 0.0) if alive[i] else 0.0
+        out[i] = 1.0 if rel > 1.0 else rel  # as np.minimum(rel, 1.0): NaN stays NaN
 
 
 @dataclass

@@ -348,10 +348,11 @@ READINGS = (slice(0, 3), slice(3, 6), slice(6, 10), slice(10, 13), slice(13, 16)
 
 
 @njit(cache=True)
-def sensor_readings(x, lam, k, wind, normals, sigma):
-    """Noisy sensor readings of the state in one (READINGS_SIZE,) array, laid out as READINGS: position (m,
+def sensor_readings(x, lam, k, wind, normals, sigma, out):
+    """Noisy sensor readings of the state into `out`, one (READINGS_SIZE,) array laid out as READINGS: position (m,
     world), velocity (m/s, world), attitude (unit quaternion), gyro (rad/s, body), accelerometer (m/s^2, body),
-    rotor speeds (rad/s). One array, not six: handing arrays back to Python costs more than computing them.
+    rotor speeds (rad/s). One array, not six, and the caller's: handing arrays back to Python costs more than
+    computing them.
 
     normals: (15,) standard normal draws; sigma: (5,) one-sigma noise of position (m), velocity (m/s),
     attitude (rad, small rotation about each body axis), gyro (rad/s), accelerometer (m/s^2).
@@ -362,7 +363,6 @@ def sensor_readings(x, lam, k, wind, normals, sigma):
     R = rotation_matrix(x[6:10])
     acc_w = dx[3:6].copy()
     acc_w[2] += k[K_GRAVITY]
-    out = np.empty(READINGS_SIZE)
     out[0:3] = x[0:3] + sigma[0] * normals[0:3]
     out[3:6] = x[3:6] + sigma[1] * normals[3:6]
     out[10:13] = x[10:13] + sigma[3] * normals[9:12]
@@ -377,4 +377,3 @@ def sensor_readings(x, lam, k, wind, normals, sigma):
     quat /= math.sqrt(quat[0] ** 2 + quat[1] ** 2 + quat[2] ** 2 + quat[3] ** 2)
     out[6:10] = quat
     out[16:20] = np.sqrt(np.maximum(x[13:17], 0.0) / k[K_KT])
-    return out

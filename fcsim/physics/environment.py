@@ -6,6 +6,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 
 @dataclass(frozen=True)
@@ -77,10 +78,9 @@ class GustProcess:
             w = self.wind
             a = math.exp(-dt / w.gust_time_constant_s)
             self._dt, self._a, self._b = dt, a, w.gust_std_m_s * math.sqrt(1 - a * a)
-        state = self.state
-        state *= self._a
-        state += self._b * self._normals.next()
-        return self._mean + state
+        wind = np.empty(3)
+        _gust_step(self.state, self._a, self._b, self._normals.next(), self._mean, wind)
+        return wind
 
     @property
     def calm(self) -> bool:
@@ -91,3 +91,12 @@ class GustProcess:
         self._mean = np.asarray(self.wind.mean_m_s, dtype=float)
         self._normals = NormalDraws(self.rng, 3)
         self._dt, self._a, self._b = math.nan, 0.0, 0.0
+
+
+@njit(cache=True)
+def _gust_step(state, a, b, normals, mean, wind):
+    """One step of the gust process in place, state = a state + b normals, and wind = mean + state (m/s, world):
+    numpy's element-wise arithmetic, compiled (three numpy calls on 3-vectors cost more than the step)."""
+    for i in range(3):
+        state[i] = state[i] * a + b * normals[i]
+        wind[i] = mean[i] + state[i]

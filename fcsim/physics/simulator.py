@@ -183,7 +183,9 @@ class Simulator:
     def _readings(self, draws: np.ndarray, sigma: np.ndarray) -> np.ndarray:
         """dyn.sensor_readings of the current state, one new array laid out as dyn.READINGS; draws (15,) standard
         normals scaled by sigma (5,), both zero for the truth."""
-        return dyn.sensor_readings(self.state, self.effectiveness, self.params, self._wind, draws, sigma)
+        out = np.empty(dyn.READINGS_SIZE)
+        dyn.sensor_readings(self.state, self.effectiveness, self.params, self._wind, draws, sigma, out)
+        return out
 
     def sensor_readings(self) -> np.ndarray:
         """Noisy measurements of the current state in one new (dyn.READINGS_SIZE,) array laid out as
@@ -203,8 +205,9 @@ class Simulator:
     def sensor_frame(self, seq: int) -> SensorFrame:
         """Noisy measurements of the current state (the flight controller's only view of it): sensor_readings,
         as views (called directly: this runs every tick)."""
-        r = dyn.sensor_readings(self.state, self.effectiveness, self.params, self._wind,
-                                self._sensor_draws.next() if self._noisy else _NO_DRAWS, self._sigma)
+        r = np.empty(dyn.READINGS_SIZE)
+        dyn.sensor_readings(self.state, self.effectiveness, self.params, self._wind,
+                            self._sensor_draws.next() if self._noisy else _NO_DRAWS, self._sigma, r)
         # The slices of dyn.READINGS, written out (a test checks they agree).
         return SensorFrame(seq, self.steps * self.dt, r[0:3], r[3:6], r[6:10], r[10:13], r[13:16], r[16:20])
 

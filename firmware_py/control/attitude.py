@@ -114,9 +114,26 @@ class AttitudeController:
             + [2 * g.yaw_damping * g.yaw_natural_frequency_rad_s]
         )
 
+        a = airframe
+        self._tick_constants = np.array([self.gains.max_tilt_rad, a.arm_length_m, a.torque_coefficient_m,
+                                         a.thrust_min_n, a.thrust_max_n, a.yaw_drag_n_m_s])
+
     def torque(self, R: np.ndarray, rate: np.ndarray, R_des: np.ndarray) -> np.ndarray:
         """Torque (N m, body) driving R toward R_des; rate in rad/s body."""
         return _attitude_torque(R, rate, R_des, self.inertia, self.k_R, self.k_w)
+
+    def thrusts(self, R: np.ndarray, rate: np.ndarray, force: np.ndarray, yaw: float,
+                allocation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """A nominal tick from the demanded force on: (rotor thrusts F1..F4 in N, the thrust direction flown in
+        body axes). The force (N, world) is tilt-limited into the desired body z, flown at heading yaw (rad) by
+        `torque`; the total thrust is the force's part along the body z of R (never negative); the "+" Mixer
+        (its arithmetic, with the airframe's yaw drag compensated at body rate r) allocates with the rotors'
+        effectiveness `allocation`. One compiled call for what limit_tilt, desired_rotation, torque and Mixer.mix
+        do one after the other, with the same result to the bit; new arrays each call."""
+        thrust, n_body = np.empty(4), np.empty(3)
+        _nominal_thrusts(R, rate, force, yaw, self.inertia, self.k_R, self.k_w, self._tick_constants, allocation,
+                         thrust, n_body)
+        return thrust, n_body
 
 
 @njit(cache=True)
@@ -173,3 +190,18 @@ class Mixer:
             a.thrust_max_n,
             self._healthy if effectiveness is None else effectiveness,
         )
+
+
+@njit(cache=True)
+def _nominal_thrusts(R, rate, force, yaw, inertia, k_R, k_w, constants, lam, thrust, n_body):
+    """AttitudeController.thrusts into `thrust` (4,) and `n_body` (3,); constants: max tilt (rad), arm length (m),
+    torque coefficient (m), thrust limits (N), yaw drag (N m s)."""
+    max_tilt_rad, ell, kd, lo, hi, yaw_drag = constants
+    direction = limit_tilt(force, max_tilt_rad)
+    torque = _attitude_torque(R, rate, desired_rotation(direction, yaw), inertia, k_R, k_w)
+    total = force[0] * R[0, 2] + force[1] * R[1, 2] + force[2] * R[2, 2]
+    if total < 0.0:  # as max(total, 0.0): NaN stays NaN
+        total = 0.0
+    for i in range(3):
+        n_body[i] = R[0, i] * direction[0] + R[1, i] * direction[1] + R[2, i] * direction[2]
+    thrust[:] = _mix(total, torque[0], torque[1], torque[2] + yaw_drag * rate[2], ell, kd, lo, hi, lam)

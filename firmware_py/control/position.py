@@ -102,7 +102,9 @@ class PositionController:
         """Force (N, world) the rotors must produce on average, m (a + g e3), for the desired acceleration a
         (m/s^2, world) toward target (m), with velocity (m/s) and a velocity feed-forward; the integral advances."""
         vff = _ZERO3 if velocity_ff is None else velocity_ff
-        return _force(position, velocity, target, vff, self.integral, dt, self.kp, self.kv, self._packed, mass_kg)
+        out = np.empty(3)  # filled by the compiled call (cheaper than an array handed back from it)
+        _force(position, velocity, target, vff, self.integral, dt, self.kp, self.kv, self._packed, mass_kg, out)
+        return out
 
 
 @njit(cache=True)
@@ -114,6 +116,6 @@ def thrust_vector(accel_world: np.ndarray, mass_kg: float) -> np.ndarray:
 
 
 @njit(cache=True)
-def _force(pos, vel, target, vff, integral, dt, kp, kv, p, mass_kg):
-    """thrust_vector of _acceleration, in one compiled call."""
-    return thrust_vector(_acceleration(pos, vel, target, vff, integral, dt, kp, kv, p), mass_kg)
+def _force(pos, vel, target, vff, integral, dt, kp, kv, p, mass_kg, out):
+    """thrust_vector of _acceleration into `out` (3,), in one compiled call."""
+    out[:] = thrust_vector(_acceleration(pos, vel, target, vff, integral, dt, kp, kv, p), mass_kg)

@@ -224,14 +224,19 @@ def _actuate(f_nom, u, T, pair_a, pair_b, opposite, lo, hi, x, z, integrated, dt
 
 @njit(cache=True)
 def _lqi_step(R, rate, force_world, previous, has_previous, max_tilt_rad, max_step_rad, min_axis_z, s_bar,
-              thrust_bar, f_est, running, z, K_neg, u, T, pair_a, pair_b, opposite, lo, hi, integrated, dt, lag):
-    """One LQI tick in one compiled call: _observe, u = K_neg x, _actuate. Returns (n world, n body, rotor
-    commands, saturated); u (written), z and f_est (advanced as in _actuate) change in place."""
+              thrust_bar, f_est, running, z, K_neg, u, T, pair_a, pair_b, opposite, lo, hi, integrated, dt, lag,
+              n_world_out, n_body_out, cmd_out):
+    """One LQI tick in one compiled call: _observe, u = K_neg x, _actuate. Writes n world, n body and the rotor
+    commands into the three last arrays (arrays handed back from a compiled call cost more than filling them);
+    returns saturated. u (written), z and f_est (advanced as in _actuate) change in place."""
     n_world, x, n_b, f_nom = _observe(R, rate, force_world, previous, has_previous, max_tilt_rad, max_step_rad,
                                       min_axis_z, s_bar, thrust_bar, f_est, running, z)
     u[:] = K_neg @ x
     cmd, saturated = _actuate(f_nom, u, T, pair_a, pair_b, opposite, lo, hi, x, z, integrated, dt, f_est, lag)
-    return n_world, n_b, cmd, saturated
+    n_world_out[:] = n_world
+    n_body_out[:] = n_b
+    cmd_out[:] = cmd
+    return saturated
 
 
 # Gain schedules depend only on the airframe, the failure, the period and the tuning: designed once per
@@ -420,10 +425,13 @@ class ReducedAttitudeController:
         opposite = self._opposite if len(family.running) == 3 else -1
         pair_a, pair_b = self._pair
         if self.kind == "lqi":
-            self._n_cmd, self.n_body, cmd, self.saturated = _lqi_step(
+            # New arrays every tick, as before (a caller may keep what it was handed).
+            self._n_cmd, self.n_body, cmd = np.empty(3), np.empty(3), np.empty(4)
+            self.saturated = _lqi_step(
                 R, rate, force_world, previous, has_previous, t.max_tilt_rad, self._max_step_rad,
                 t.min_axis_z, point.s_bar, point.thrust_bar, self.f_est, family.running, self.z, point.K_neg,
-                self.u, family.T, pair_a, pair_b, opposite, lo, hi, family.integrated_array, self.dt, self.lag)
+                self.u, family.T, pair_a, pair_b, opposite, lo, hi, family.integrated_array, self.dt, self.lag,
+                self._n_cmd, self.n_body, cmd)
             return cmd
         self._n_cmd, x, self.n_body, f_nom = _observe(
             R, rate, force_world, previous, has_previous, t.max_tilt_rad, self._max_step_rad,

@@ -28,10 +28,13 @@ MIN_THRUST_FRACTION = 0.3  # judge only while the rotors are predicted to give t
 
 
 @njit(cache=True)
-def _esc_thrusts(kt, speeds, out):
-    """k_T Omega_i^2 (N, into `out`) of the ESC speeds (rad/s): kt * np.square(speeds), element by element."""
+def _allocated_esc_thrust(kt, speeds, allocation):
+    """sum_i allocation_i k_T Omega_i^2 (N) of the ESC speeds (rad/s): np.dot(kt * np.square(speeds), allocation),
+    to the bit (the same products, summed in np.dot's order for four elements)."""
+    total = 0.0
     for i in range(4):
-        out[i] = kt * (speeds[i] * speeds[i])
+        total += kt * (speeds[i] * speeds[i]) * allocation[i]
+    return total
 
 
 class ThrustEfficiency:
@@ -42,7 +45,6 @@ class ThrustEfficiency:
         self._floor_n = MIN_THRUST_FRACTION * airframe.weight_n
         self._kt = airframe.thrust_coefficient_n_s2
         self._mass_kg = airframe.mass_kg
-        self._thrusts = np.zeros(4)  # this tick's k_T Omega^2, N (kept: no array made per tick)
 
     def update(self, specific_force_z_m_s2: float, rotor_speed_rad_s: np.ndarray, allocation: np.ndarray,
                judging: bool) -> None:
@@ -51,9 +53,7 @@ class ThrustEfficiency:
         (when judging)."""
         if not judging:
             return
-        thrusts = self._thrusts
-        _esc_thrusts(self._kt, rotor_speed_rad_s, thrusts)
-        total = float(np.dot(thrusts, allocation))
+        total = _allocated_esc_thrust(self._kt, rotor_speed_rad_s, allocation)
         if total < self._floor_n:
             return
         ratio = specific_force_z_m_s2 * self._mass_kg / total
