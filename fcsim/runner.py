@@ -13,7 +13,6 @@ from enum import Enum
 from typing import TYPE_CHECKING
 
 import numpy as np
-from numba import njit
 
 from fcsim.flightlog import FlightLog, WorldEvent
 from fcsim.physics.simulator import Simulator, Touchdown
@@ -21,6 +20,7 @@ from fcsim.scenarios import SCENARIOS, Failure, Goto, Scenario, Takeoff, control
 from firmware_py.airframe import Airframe, load_airframe
 from firmware_py.events import Event
 from firmware_py.frames import CONTROL_RATE_HZ, ActuatorFrame
+from firmware_py.jit import njit
 from firmware_py.motor_faults import MotorFailure
 
 if TYPE_CHECKING:  # ScenarioWorld (the physics process's world) needs no flight controller: run_scenario imports it

@@ -27,7 +27,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+
+from firmware_py.jit import njit
 
 WINDOW = 10  # ticks per filter update (20 ms at 500 Hz)
 R_N2 = 1.0e-3  # variance of a window's mean thrust (N^2): 0.28 N / WINDOW differenced, plus the white part

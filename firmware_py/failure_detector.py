@@ -28,10 +28,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from firmware_py.airframe import Airframe
 from firmware_py.effectiveness import EffectivenessEstimator, accumulate_tick, inertia_uncertainty
+from firmware_py.jit import njit
 
 LOST_FRACTION = 0.8  # missing thrust / predicted thrust, over the window, above which a rotor is lost
 CUT_FRACTION = 0.2  # ESC thrust / commanded thrust, over the window, below which a motor has cut out

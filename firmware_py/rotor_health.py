@@ -28,9 +28,9 @@ from dataclasses import dataclass, field
 from enum import Enum
 
 import numpy as np
-from numba import njit
 
 from firmware_py.airframe import ROTOR_COUNT, Airframe
+from firmware_py.jit import njit
 
 HEADROOM = 0.8  # fraction of thrust_max a rotor's hover share may take, the rest is for control
 DEGRADED_BELOW = 0.95  # lambda_rel confidently below this: a partial loss, reported and re-allocated

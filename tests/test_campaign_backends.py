@@ -28,8 +28,8 @@ hold_s = 4.0
 
 [axes]
 rotors = ["4", "2,4", "none"]
-controller = ["lqi", "mpc"]
-"""
+detection = ["detected", "announced"]
+"""  # LQI only: an MPC case costs three times the CPU, and these tests are about the backends, not the controllers
 
 
 def without_wall(rows: list[dict]) -> dict[str, dict]:

@@ -18,9 +18,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from firmware_py.airframe import GRAVITY, Airframe
+from firmware_py.jit import njit
 
 STATE_SIZE = 17
 P, V, Q, W, F = slice(0, 3), slice(3, 6), slice(6, 10), slice(10, 13), slice(13, 17)

@@ -6,7 +6,8 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit
+
+from firmware_py.jit import njit
 
 
 @dataclass(frozen=True)

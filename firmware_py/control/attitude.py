@@ -12,9 +12,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
 from firmware_py.airframe import Airframe
+from firmware_py.jit import njit
 
 
 @dataclass(frozen=True)

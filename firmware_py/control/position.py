@@ -13,9 +13,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
 from firmware_py.airframe import GRAVITY
+from firmware_py.jit import njit
 
 _ZERO3 = np.zeros(3)
 

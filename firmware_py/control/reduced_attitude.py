@@ -20,7 +20,6 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit
 
 from firmware_py.airframe import Airframe
 from firmware_py.control import design_cache
@@ -37,6 +36,7 @@ from firmware_py.control.schedule import (
     spin_rate_grid,
     switch_on_rate,
 )
+from firmware_py.jit import njit
 
 
 @dataclass(frozen=True)

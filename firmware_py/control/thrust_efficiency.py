@@ -18,9 +18,9 @@ the failure detector reads the measured thrust with it.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
 from firmware_py.airframe import Airframe
+from firmware_py.jit import njit
 
 TIME_CONSTANT_S = 0.5
 LIMITS = (0.6, 1.6)  # eta is kept within (a vehicle 67 % heavier .. 37 % lighter than modelled)

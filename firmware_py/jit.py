@@ -1,0 +1,49 @@
+"""numba's `njit` for every compiled module of firmware_py and fcsim, with one start-up cost of numba's taken out.
+
+The first compiled function a process runs makes numba check that SciPy's BLAS is there (compiled `@` and np.dot
+call it) by importing scipy.linalg.cython_blas, and Python imports the whole scipy.linalg package before that
+module: 0.3 s of CPU in every SITL process, campaign worker and command on these machines (docs/environment.md),
+for a package the flight itself never uses. Importing this module first loads scipy.linalg.cython_blas on its own
+(the package's __init__ skipped: the extension module needs nothing of it), so numba's check finds it loaded and
+calls the same BLAS as before; the package proper is imported, as usual, by whatever asks for it later (the
+controller design). Compiled modules take `njit` from here instead of from numba, so no process can miss this.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import sys
+import types
+
+from numba import njit
+
+__all__ = ["njit", "import_blas_alone"]
+
+BLAS_MODULE = "scipy.linalg.cython_blas"
+
+
+def import_blas_alone() -> bool:
+    """Import BLAS_MODULE without its package's __init__ (nothing happens if either is imported already).
+    Returns whether the module is loaded now."""
+    if BLAS_MODULE in sys.modules:
+        return True
+    package_name = BLAS_MODULE.rpartition(".")[0]
+    if package_name in sys.modules:  # the package is there already: the module costs nothing more
+        return importlib.import_module(BLAS_MODULE) is not None
+    spec = importlib.util.find_spec(package_name)
+    if spec is None or spec.submodule_search_locations is None:
+        return False  # no SciPy: numba says so itself at the first compiled `@`
+    placeholder = types.ModuleType(package_name)
+    placeholder.__path__ = list(spec.submodule_search_locations)
+    sys.modules[package_name] = placeholder
+    try:
+        importlib.import_module(BLAS_MODULE)
+    except ImportError:
+        return False
+    finally:
+        del sys.modules[package_name]  # `import scipy.linalg` then runs the package's __init__ as ever
+    return True
+
+
+import_blas_alone()
