@@ -26,12 +26,12 @@ sitl: $(STAMP)
 paper: $(STAMP)
 	$(BIN)/fcsim paper
 
-# Two pytest workers (pytest-xdist, a test file per worker at a time): most tests wait on flights and processes,
-# and the two cores overlap them. Real-time tests (marker `realtime`) then run alone: their loop's deadlines must
+# Two pytest workers (pytest-xdist, a test file per worker at a time, the longest files first: tests/conftest.py):
+# most tests wait on flights and processes, and the two cores overlap them. Real-time tests (marker `realtime`) then run alone: their loop's deadlines must
 # not share the cores with another test's flights; they skip themselves, loudly, when the host steals CPU.
 test: $(STAMP)
 	$(BIN)/ruff check .
-	$(BIN)/python -m pytest -n 2 --dist loadfile -m "not realtime"
+	$(BIN)/python -m pytest -n 2 --dist loadfile --no-loadscope-reorder -m "not realtime"
 	$(BIN)/python -m pytest -m realtime $(REALTIME_TESTS)
 
 # ruff, the layering contracts (pyproject.toml [tool.importlinter]; the suite checks them too), the Dockerfile.

@@ -322,6 +322,23 @@ def skip_if_stolen(steal_s: float | None, seconds: float, what: str) -> None:
                     f"(limit {100 * STEAL_LIMIT:.0f} %), so the loop's deadlines measure the host, not fcsim")
 
 
+# The test files that take longest (wall seconds on these 2-core machines, `make test` of 2026-12-21: test_sitl.py 90,
+# test_mavlink.py 78, test_gcs_scripts.py 68, ... test_campaign.py 14), longest first; the others follow in name
+# order. `make test` hands whole files to its two workers in collection order (--dist loadfile
+# --no-loadscope-reorder), so the long ones start first and the short ones fill in at the end: the workers finish
+# within seconds of each other (by test count, xdist's default, the single long flights of test_mavproxy.py and
+# test_motor_failures_mavlink.py came last, and one worker idled 15-20 s). A file missing here costs only balance.
+LONGEST_FILES_FIRST = ("test_sitl.py", "test_mavlink.py", "test_gcs_scripts.py", "test_closed_loop.py",
+                       "test_campaign_backends.py", "test_mavsdk.py", "test_signing.py", "test_report.py",
+                       "test_motor_failures_mavlink.py", "test_mavproxy.py", "test_mavlink_hardening.py",
+                       "test_zenoh_security.py", "test_fuzz.py", "test_campaign.py")
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    rank = {name: i for i, name in enumerate(LONGEST_FILES_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: each file's own order is kept
+
+
 def pytest_runtest_setup(item: pytest.Item) -> None:
     if item.get_closest_marker("realtime") is not None:
         stolen = steal_fraction()
