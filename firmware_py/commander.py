@@ -14,7 +14,7 @@ from enum import Enum
 import numpy as np
 
 from firmware_py.events import EventKind, Notice
-from firmware_py.navigator import Navigator, NavItem, NavKind, return_legs
+from firmware_py.navigator import Navigator, NavItem, NavKind, distance_m, return_legs
 
 
 class FlightMode(Enum):
@@ -320,7 +320,7 @@ class Commander:
     def update(self, time_s: float, dt: float, position: np.ndarray, velocity: np.ndarray) -> None:
         """Advance the mode machine one tick: arrival, landing descent, landed detection."""
         s = self.settings
-        self.velocity_ff[:] = 0.0
+        self.velocity_ff.fill(0.0)
         if self.mode is FlightMode.IDLE:
             wait = self.disarm_after_landing_s
             if self._idle_since is not None and wait is not None and wait > 0 and time_s - self._idle_since >= wait:
@@ -330,7 +330,7 @@ class Commander:
             if abs(position[2] - self.target[2]) < s.arrival_radius_m:
                 self._set_mode(FlightMode.HOLD)
         elif self.mode is FlightMode.GOTO:
-            if np.linalg.norm(position - self.target) < s.arrival_radius_m:
+            if distance_m(position, self.target) < s.arrival_radius_m:
                 self._set_mode(FlightMode.HOLD)
         elif self.mode is FlightMode.OFFBOARD:
             if self.offboard_position is not None:

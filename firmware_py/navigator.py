@@ -7,10 +7,18 @@ each reached item once, so the MAVLink layer can send MISSION_ITEM_REACHED.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from enum import Enum
 
 import numpy as np
+
+
+def distance_m(a: np.ndarray, b: np.ndarray) -> float:
+    """|a - b| of two positions (m): np.linalg.norm(a - b) to the bit (the same squares, summed in its order), at a
+    quarter of its cost (a per-tick check)."""
+    d0, d1, d2 = a[0] - b[0], a[1] - b[1], a[2] - b[2]
+    return math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
 
 
 class NavKind(Enum):
@@ -91,8 +99,10 @@ class Navigator:
                     return Leg("land", self._target)
                 return Leg("goto", self._target)
             radius = self._radius(item)
-            error = position - self._target
-            arrived = abs(error[2]) < radius if item.kind is NavKind.TAKEOFF else np.linalg.norm(error) < radius
+            if item.kind is NavKind.TAKEOFF:
+                arrived = abs(position[2] - self._target[2]) < radius
+            else:
+                arrived = distance_m(position, self._target) < radius
             if arrived and self._arrived_at is None:
                 self._arrived_at = time_s
             if self._arrived_at is not None and time_s - self._arrived_at >= item.hold_s - 1e-9:

@@ -144,7 +144,9 @@ class Family:
     points: list[OperatingPoint]
 
     def __post_init__(self) -> None:
-        self.T = np.ascontiguousarray(self.T)  # the spin-up family's is a column of the full allocation
+        # Contiguous (the spin-up family's is a column of the full allocation) and writable, designed or unpickled from
+        # the design cache alike: a read-only T is another signature of the compiled tick to load (20 ms a process)
+        self.T = np.array(self.T, order="C")
         self.grid = [pt.spin_rate_rad_s for pt in self.points]
         self.mpc_points = [pt for pt in self.points if pt.mpc is not None]
         self.integrated_array = np.array(self.integrated, dtype=np.int64)
