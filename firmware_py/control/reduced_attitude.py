@@ -144,8 +144,8 @@ class Family:
     points: list[OperatingPoint]
 
     def __post_init__(self) -> None:
-        # Contiguous (the spin-up family's is a column of the full allocation) and writable, designed or unpickled from
-        # the design cache alike: a read-only T is another signature of the compiled tick to load (20 ms a process)
+        # A contiguous, writable copy (the spin-up family's is a column of the full allocation, the linear model's is
+        # read-only): a read-only T would be another signature of the compiled tick to load (20 ms a process)
         self.T = np.array(self.T, order="C")
         self.grid = [pt.spin_rate_rad_s for pt in self.points]
         self.mpc_points = [pt for pt in self.points if pt.mpc is not None]
