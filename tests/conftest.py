@@ -334,6 +334,34 @@ LONGEST_FILES_FIRST = ("test_sitl.py", "test_mavlink.py", "test_gcs_scripts.py",
                        "test_zenoh_security.py", "test_fuzz.py", "test_campaign.py")
 
 
+def pytest_sessionstart(session: pytest.Session) -> None:
+    """On a cold numba cache (a fresh clone), compile the per-tick code here, once, before the xdist workers start:
+    the suite opens with its longest files, whose SITL processes would otherwise all compile the same functions at
+    once (about a minute of CPU each, docs/environment.md) and could miss their start-up timeouts."""
+    if hasattr(session.config, "workerinput") or _compiled_code_cached():
+        return
+    from fcsim.sitl.physics_process import warm_up
+    from firmware_py.airframe import load_airframe
+    from firmware_py.control.reduced_attitude import ControllerLibrary
+    from firmware_py.flight_controller import ControllerSettings, FlightController
+    from firmware_py.frames import CONTROL_RATE_HZ
+
+    started = time.monotonic()
+    airframe, settings = load_airframe("mueller2014"), ControllerSettings()
+    # Designed afresh (cached=False): the user's design cache is not the suite's to fill.
+    FlightController(airframe, settings, ControllerLibrary(airframe, settings, 1.0 / CONTROL_RATE_HZ,
+                                                           cached=False)).prepare()
+    warm_up(airframe)
+    print(f"\nnumba's cache was cold: the per-tick code compiled in {time.monotonic() - started:.0f} s")
+
+
+def _compiled_code_cached() -> bool:
+    """Whether numba's cache holds compiled code of the flight controller's (in NUMBA_CACHE_DIR if set)."""
+    root = os.environ.get("NUMBA_CACHE_DIR")
+    where = Path(root) if root else REPO / "firmware_py" / "control" / "__pycache__"
+    return where.is_dir() and any(where.rglob("*.nbi"))
+
+
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     rank = {name: i for i, name in enumerate(LONGEST_FILES_FIRST)}
     items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: each file's own order is kept

@@ -1,8 +1,8 @@
 """The SITL processes load (on a cold cache: compile) every numba function before their first frame: a compile in
 flight stalls a lockstep loop for seconds, and its peer then reports it lost (a fresh Docker image's vehicles did,
 at the effectiveness estimator's first window). Checked in a fresh interpreter: after the flight controller's
-prepare() and the physics process's warm-up, flights through every failure kind, both controllers, a take-off,
-landings and touchdowns add no compiled signature to any numba function of firmware_py or fcsim."""
+prepare() and the physics process's warm-up, flights through every failure kind, both controllers, gusts, a
+take-off, landings and touchdowns add no compiled signature to any numba function of firmware_py or fcsim."""
 
 from __future__ import annotations
 
@@ -18,7 +18,8 @@ from dataclasses import replace
 from numba.core.registry import CPUDispatcher
 from fcsim.runner import run_scenario
 from fcsim.scenarios import SCENARIOS, Failure, Hold, Scenario
-from fcsim.sitl.physics_process import _warm_up
+from fcsim.physics.environment import Wind
+from fcsim.sitl.physics_process import warm_up
 from firmware_py.airframe import load_airframe
 from firmware_py.flight_controller import ControllerSettings, FlightController
 from firmware_py.motor_faults import MotorFailure
@@ -35,7 +36,7 @@ def compiled():
 airframe = load_airframe("mueller2014")
 for controller in ("lqi", "mpc"):
     FlightController(airframe, replace(ControllerSettings(), reduced_attitude=controller)).prepare()
-_warm_up(airframe)
+warm_up(airframe)
 before = compiled()
 detected = [Failure(0.5, (4,), False), Failure(0.5, (2, 4), False),
             Failure(0.5, (2,), False, MotorFailure.PARTIAL, 0.5), Failure(0.5, (1,), False, MotorFailure.PARTIAL, 0.3)]
@@ -45,6 +46,7 @@ for failure in detected:
 for kind in (MotorFailure.STUCK, MotorFailure.GARBAGE, MotorFailure.SLOW, MotorFailure.DELAYED,
              MotorFailure.INTERMITTENT):
     run_scenario(Scenario("warm", "", 2.0, (Failure(0.5, (3,), False, kind), Hold(0.5))), seed=1)
+run_scenario(Scenario("gusty", "", 1.0, (Hold(0.5),), wind=Wind((2.0, 0.0, 0.0), 1.0)), seed=1)
 run_scenario(SCENARIOS["takeoff-land"])
 run_scenario(SCENARIOS["land-case1"])
 after = compiled()

@@ -49,14 +49,14 @@ def log(msg: str) -> None:
     sys.stderr.flush()
 
 
-def _warm_up(airframe) -> None:
-    """Load the compiled physics, and a world tick's log row and state checks, once before the first frame, so
-    tick 0 -> 1 takes no longer than any other (on a fresh machine numba compiles here, and the flight controller
-    would report a silent physics)."""
-    from fcsim.physics.environment import TYPICAL_NOISE
+def warm_up(airframe) -> None:
+    """Load the compiled physics (gusts and sensor noise on), and a world tick's log row and state checks, once
+    before the first frame, so tick 0 -> 1 takes no longer than any other (on a fresh machine numba compiles here,
+    and the flight controller would report a silent physics)."""
+    from fcsim.physics.environment import TYPICAL_NOISE, Wind
     from fcsim.physics.simulator import Simulator
 
-    sim = Simulator(airframe, noise=TYPICAL_NOISE)
+    sim = Simulator(airframe, noise=TYPICAL_NOISE, wind=Wind(gust_std_m_s=0.5))
     sim.place_in_hover((0.0, 0.0, 2.0))
     sim.sensor_frame(0)
     sim.advance(np.full(4, airframe.weight_n / 4), CONTROL_PERIOD_S)
@@ -77,7 +77,7 @@ class PhysicsProcess:
             self.scenario = scenario_from_json(Path(args.scenario_file).read_text())
         else:
             self.scenario = SCENARIOS[args.scenario] if args.scenario else service_scenario()
-        _warm_up(airframe)
+        warm_up(airframe)
         self.world = ScenarioWorld(self.scenario, airframe, args.seed, args.controller)
         settle_memory()
         # The service runs until stopped: keep no flight log unless one was asked for.
