@@ -31,7 +31,10 @@ def import_blas_alone() -> bool:
     package_name = BLAS_MODULE.rpartition(".")[0]
     if package_name in sys.modules:  # the package is there already: the module costs nothing more
         return importlib.import_module(BLAS_MODULE) is not None
-    spec = importlib.util.find_spec(package_name)
+    try:
+        spec = importlib.util.find_spec(package_name)  # imports scipy itself (cheap), not scipy.linalg
+    except ModuleNotFoundError:
+        spec = None
     if spec is None or spec.submodule_search_locations is None:
         return False  # no SciPy: numba says so itself at the first compiled `@`
     placeholder = types.ModuleType(package_name)
