@@ -166,6 +166,9 @@ def test_offboard_attitude_target_then_position_setpoints_then_its_loss():
 # The tests of the module's instance on the ground (conftest.ground_sitl) last: it starts at the first of them and
 # stops with the module, so it does not idle through the tests above, which start instances of their own or none.
 def test_identity_and_heartbeat(vehicle, ground_sitl):
+    # Until the flight controller's first tick reaches the endpoint the heartbeat says BOOT, as PX4's does while it
+    # starts (on a loaded machine a freshly started instance shows it for a beat); then STANDBY on the ground.
+    vehicle.wait(lambda: vehicle.latest["HEARTBEAT"].system_status != M.MAV_STATE_BOOT, 30.0, "a heartbeat past BOOT")
     hb = vehicle.latest["HEARTBEAT"]
     assert vehicle.sysid == ground_sitl.sysid
     assert hb.get_srcComponent() == 1
