@@ -24,6 +24,7 @@ from firmware_py.commander import AttitudeTarget, Commander, CommanderSettings, 
 from firmware_py.control.attitude import (
     AttitudeController,
     AttitudeGains,
+    Mixer,
     quat_to_matrix,
     quat_to_matrix_into,
     yaw_of,
@@ -90,6 +91,7 @@ class FlightController:
         self.supervisor = Supervisor()
         self.position = PositionController(s.nominal_position)
         self.attitude = AttitudeController(airframe, s.attitude)
+        self.mixer = Mixer(airframe)
         self.reduced = None  # the ReducedAttitudeController of the active failure configuration
         if library is not None and (library.airframe is not airframe or library.settings != s):
             raise ValueError("the controller library was designed for another airframe or other settings")
@@ -358,7 +360,7 @@ class FlightController:
 
     def _nominal(self, R: np.ndarray, rate: np.ndarray, force: np.ndarray, yaw: float) -> np.ndarray:
         """Rotor thrusts (N) on four rotors for a desired force (N, world) and heading (rad)."""
-        thrust, self.n_body = self.attitude.thrusts(R, rate, force, yaw, self.health.allocation)
+        thrust, self.n_body = self.attitude.thrusts(R, rate, force, yaw, self.mixer, self.health.allocation)
         return thrust
 
     def _schedule_position_loop(self, spin_rate: float) -> None:

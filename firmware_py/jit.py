@@ -23,30 +23,26 @@ __all__ = ["njit", "import_blas_alone"]
 BLAS_MODULE = "scipy.linalg.cython_blas"
 
 
-def import_blas_alone() -> bool:
-    """Import BLAS_MODULE without its package's __init__ (nothing happens if either is imported already).
-    Returns whether the module is loaded now."""
-    if BLAS_MODULE in sys.modules:
-        return True
+def import_blas_alone() -> None:
+    """Import BLAS_MODULE without its package's __init__; nothing to do once either is imported (numba's own
+    import of the module then costs nothing more), or without SciPy (numba says so itself at the first `@`)."""
     package_name = BLAS_MODULE.rpartition(".")[0]
-    if package_name in sys.modules:  # the package is there already: the module costs nothing more
-        return importlib.import_module(BLAS_MODULE) is not None
+    if BLAS_MODULE in sys.modules or package_name in sys.modules:
+        return
     try:
         spec = importlib.util.find_spec(package_name)  # imports scipy itself (cheap), not scipy.linalg
     except ModuleNotFoundError:
-        spec = None
+        return
     if spec is None or spec.submodule_search_locations is None:
-        return False  # no SciPy: numba says so itself at the first compiled `@`
+        return
     placeholder = types.ModuleType(package_name)
     placeholder.__path__ = list(spec.submodule_search_locations)
     sys.modules[package_name] = placeholder
     try:
         importlib.import_module(BLAS_MODULE)
     except ImportError:
-        return False
+        pass  # numba's own import reports it
     finally:
         del sys.modules[package_name]  # `import scipy.linalg` then runs the package's __init__ as ever
-    return True
-
 
 import_blas_alone()

@@ -114,25 +114,22 @@ class AttitudeController:
             + [2 * g.yaw_damping * g.yaw_natural_frequency_rad_s]
         )
 
-        a = airframe
-        self._tick_constants = np.array([self.gains.max_tilt_rad, a.arm_length_m, a.torque_coefficient_m,
-                                         a.thrust_min_n, a.thrust_max_n, a.yaw_drag_n_m_s])
 
     def torque(self, R: np.ndarray, rate: np.ndarray, R_des: np.ndarray) -> np.ndarray:
         """Torque (N m, body) driving R toward R_des; rate in rad/s body."""
         return _attitude_torque(R, rate, R_des, self.inertia, self.k_R, self.k_w)
 
-    def thrusts(self, R: np.ndarray, rate: np.ndarray, force: np.ndarray, yaw: float,
+    def thrusts(self, R: np.ndarray, rate: np.ndarray, force: np.ndarray, yaw: float, mixer: Mixer,
                 allocation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """A nominal tick from the demanded force on: (rotor thrusts F1..F4 in N, the thrust direction flown in
         body axes). The force (N, world) is tilt-limited into the desired body z, flown at heading yaw (rad) by
-        `torque`; the total thrust is the force's part along the body z of R (never negative); the "+" Mixer
-        (its arithmetic, with the airframe's yaw drag compensated at body rate r) allocates with the rotors'
-        effectiveness `allocation`. One compiled call for what limit_tilt, desired_rotation, torque and Mixer.mix
-        do one after the other, with the same result to the bit; new arrays each call."""
+        `torque`; the total thrust is the force's part along the body z of R (never negative); `mixer` allocates
+        it with the rotors' effectiveness `allocation`, at body rate r. One compiled call for what limit_tilt,
+        desired_rotation, torque and Mixer.mix do one after the other, with the same result to the bit; new
+        arrays each call."""
         thrust, n_body = np.empty(4), np.empty(3)
-        _nominal_thrusts(R, rate, force, yaw, self.inertia, self.k_R, self.k_w, self._tick_constants, allocation,
-                         thrust, n_body)
+        _nominal_thrusts(R, rate, force, yaw, self.inertia, self.k_R, self.k_w, self.gains.max_tilt_rad,
+                         mixer.constants, allocation, thrust, n_body)
         return thrust, n_body
 
 
@@ -172,31 +169,29 @@ class Mixer:
     """
 
     def __init__(self, airframe: Airframe) -> None:
-        self.a = airframe
+        a = self.a = airframe
         self._healthy = np.ones(4)
+        # Arm length (m), torque coefficient (m), a command's limits (N), yaw drag (N m s): what _mix_demand takes.
+        self.constants = np.array([a.arm_length_m, a.torque_coefficient_m, a.thrust_min_n, a.thrust_max_n,
+                                   a.yaw_drag_n_m_s])
 
     def mix(self, thrust_n: float, torque: np.ndarray, yaw_rate: float = 0.0,
             effectiveness: np.ndarray | None = None) -> np.ndarray:
-        a = self.a
-        tz = torque[2] + a.yaw_drag_n_m_s * yaw_rate
-        return _mix(
-            thrust_n,
-            torque[0],
-            torque[1],
-            tz,
-            a.arm_length_m,
-            a.torque_coefficient_m,
-            a.thrust_min_n,
-            a.thrust_max_n,
-            self._healthy if effectiveness is None else effectiveness,
-        )
+        """Rotor thrusts (N) for a total thrust (N) and body torque (N m) at body yaw rate yaw_rate (rad/s)."""
+        return _mix_demand(thrust_n, torque, yaw_rate, self.constants,
+                           self._healthy if effectiveness is None else effectiveness)
 
 
 @njit(cache=True)
-def _nominal_thrusts(R, rate, force, yaw, inertia, k_R, k_w, constants, lam, thrust, n_body):
-    """AttitudeController.thrusts into `thrust` (4,) and `n_body` (3,); constants: max tilt (rad), arm length (m),
-    torque coefficient (m), thrust limits (N), yaw drag (N m s)."""
-    max_tilt_rad, ell, kd, lo, hi, yaw_drag = constants
+def _mix_demand(thrust_n, torque, yaw_rate, constants, lam):
+    """_mix of a total thrust and body torque, the yaw drag at yaw_rate compensated; constants: Mixer.constants."""
+    ell, kd, lo, hi, yaw_drag = constants
+    return _mix(thrust_n, torque[0], torque[1], torque[2] + yaw_drag * yaw_rate, ell, kd, lo, hi, lam)
+
+
+@njit(cache=True)
+def _nominal_thrusts(R, rate, force, yaw, inertia, k_R, k_w, max_tilt_rad, mix_constants, lam, thrust, n_body):
+    """AttitudeController.thrusts into `thrust` (4,) and `n_body` (3,); mix_constants: Mixer.constants."""
     direction = limit_tilt(force, max_tilt_rad)
     torque = _attitude_torque(R, rate, desired_rotation(direction, yaw), inertia, k_R, k_w)
     total = force[0] * R[0, 2] + force[1] * R[1, 2] + force[2] * R[2, 2]
@@ -204,4 +199,4 @@ def _nominal_thrusts(R, rate, force, yaw, inertia, k_R, k_w, constants, lam, thr
         total = 0.0
     for i in range(3):
         n_body[i] = R[0, i] * direction[0] + R[1, i] * direction[1] + R[2, i] * direction[2]
-    thrust[:] = _mix(total, torque[0], torque[1], torque[2] + yaw_drag * rate[2], ell, kd, lo, hi, lam)
+    thrust[:] = _mix_demand(total, torque, rate[2], mix_constants, lam)
