@@ -43,9 +43,9 @@ SITECUSTOMIZE = textwrap.dedent("""
 
         _init, _get, _publisher = T.FrameInbox.__init__, T.FrameInbox.get, T.publisher
 
-        def _inbox_init(self, session, key_expr):
+        def _inbox_init(self, session, key_expr, *args, **kwargs):
             self._topic = key_expr.rsplit("/", 1)[-1]
-            _init(self, session, key_expr)
+            _init(self, session, key_expr, *args, **kwargs)
 
         def _inbox_get(self, timeout):
             payload = _get(self, timeout)
@@ -53,8 +53,8 @@ SITECUSTOMIZE = textwrap.dedent("""
                 _stamp("taken_" + self._topic)
             return payload
 
-        def _traced_publisher(session, key_expr):
-            put, topic = _publisher(session, key_expr), key_expr.rsplit("/", 1)[-1]
+        def _traced_publisher(session, key_expr, *args, **kwargs):
+            put, topic = _publisher(session, key_expr, *args, **kwargs), key_expr.rsplit("/", 1)[-1]
             if topic not in ("sensors", "actuators"):
                 return put
 

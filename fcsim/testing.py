@@ -45,6 +45,7 @@ from pathlib import Path
 from typing import IO
 
 from fcsim.sitl.launcher import _die_with_parent
+from firmware_py.forking import command_line
 from firmware_py.mavlink.ports import API_LOCAL_BASE, API_REMOTE_BASE, GCS_LOCAL_BASE
 from firmware_py.transport import zenoh_port
 
@@ -206,8 +207,7 @@ def instance_processes(instance: int) -> dict[str, int]:
         if not entry.name.isdigit():
             continue
         try:
-            with open(f"/proc/{entry.name}/cmdline", "rb") as f:
-                argv = [a.decode(errors="replace") for a in f.read().split(b"\0")]
+            argv = command_line(entry.name)
         except OSError:
             continue
         role = next((MODULES[a] for a in argv if a in MODULES), None)

@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from firmware_py import wire
+from firmware_py import forking, wire
 from firmware_py.airframe import AirframeError, load_airframe
 from firmware_py.events import Event, EventKind
 from firmware_py.flight_controller import ControllerSettings, FlightController
@@ -77,7 +77,7 @@ class FlightControllerProcess:
         self.autopilot: Autopilot | None = None
         self.bridge: ControlBridge | None = None
         self.channel: Channel | None = None
-        self.endpoint_proc: subprocess.Popen | None = None
+        self.endpoint_proc: subprocess.Popen | forking.ForkedProcess | None = None
         self.exit_code = 0
         try:
             if args.mavlink:
@@ -110,10 +110,11 @@ class FlightControllerProcess:
     def _spawn_endpoint(self, args: argparse.Namespace) -> None:
         sysid = args.instance + 1
         mine, theirs = Channel.pair()
-        cmd = [sys.executable, "-m", "firmware_py.mavlink.server", "--relay-fd", str(theirs.fileno()),
-               "--instance", str(args.instance), "--nice", str(ENDPOINT_NICE if args.mode == "realtime" else 0)]
+        endpoint_args = ["--relay-fd", str(theirs.fileno()), "--instance", str(args.instance),
+                         "--nice", str(ENDPOINT_NICE if args.mode == "realtime" else 0)]
         try:
-            self.endpoint_proc = subprocess.Popen(cmd, pass_fds=(theirs.fileno(),), stdin=subprocess.DEVNULL)
+            self.endpoint_proc = forking.start("firmware_py.mavlink.server", endpoint_args,
+                                               pass_fds=(theirs.fileno(),))
         finally:
             theirs.close()
         self.channel = Channel(mine)

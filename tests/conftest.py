@@ -32,6 +32,7 @@ import pytest
 
 from fcsim.sitl.launcher import Instance, InstanceConfig
 from firmware_py import wire
+from firmware_py.forking import command_line
 from firmware_py.frames import ActuatorFrame, SensorFrame
 from firmware_py.motor_faults import MotorFailure, RotorFault
 from firmware_py.transport import Inbox, key, observer_session
@@ -74,15 +75,14 @@ def _processes() -> Iterator[tuple[int, list[str]]]:
         try:
             with open(f"/proc/{entry.name}/stat", "rb") as f:
                 stat = f.read()
-            with open(f"/proc/{entry.name}/cmdline", "rb") as f:
-                raw = f.read()
+            argv = command_line(entry.name)
         except OSError:
             continue
         if _network_namespace(entry.name) != mine:
             continue
-        if stat[stat.rindex(b")") + 2 :][:1] in (b"Z", b"X") or not raw:
+        if stat[stat.rindex(b")") + 2 :][:1] in (b"Z", b"X") or not argv:
             continue
-        yield int(entry.name), [a.decode(errors="replace") for a in raw.split(b"\0") if a]
+        yield int(entry.name), argv
 
 
 def instance_pids(instance: int) -> dict[int, str]:

@@ -424,15 +424,32 @@ def test_bad_frames_are_rejected_with_a_reason_and_the_processes_keep_running(in
 
 
 # --- 6: scenarios through the processes from the command line -----------------------------------------------------
-def test_fcsim_scenario_processes_matches_in_process(instances, tmp_path, capsys):
+def test_fcsim_scenario_processes_forks_them_and_writes_the_in_process_flight_log(instances, tmp_path, capsys):
+    """`fcsim scenario --processes`, a command of one thread, forks the instance's processes from itself
+    (firmware_py.forking: a forked process's command line is the title it wrote, one word with spaces in
+    /proc/PID/cmdline) and writes the flight log of the in-process flight, byte for byte."""
     n = instances()
     args = ["scenario", "hover-loss-4", "--json", "--no-plots"]
     assert fcsim_main([*args, "--out", str(tmp_path / "inproc")]) == 0
     inproc = json.loads(capsys.readouterr().out)
-    assert fcsim_main([*args, "--processes", "--instance", str(n), "--out", str(tmp_path / "sitl")]) == 0
-    sitl = json.loads(capsys.readouterr().out)
+    cli = subprocess.Popen([sys.executable, "-m", "fcsim", *args, "--processes", "--instance", str(n), "--out",
+                            str(tmp_path / "sitl")], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    try:
+        wait_for(lambda: len(instance_pids(n)) == 2, STARTUP_S, what="the instance's two processes")
+        for pid in instance_pids(n):
+            if pid != cli.pid:
+                with open(f"/proc/{pid}/cmdline", "rb") as f:
+                    words = f.read().rstrip(b"\0").split(b"\0")
+                assert len(words) == 1 and b" -m " in words[0], f"not forked: {words}"
+        stdout, _ = cli.communicate(timeout=STARTUP_S)
+    finally:
+        cli.kill()
+    assert cli.returncode == 0
+    sitl = json.loads(stdout)
     assert sitl["runs"][0]["outcome"] == "COMPLETED"
     assert sitl["runs"][0]["scores"] == inproc["runs"][0]["scores"]
+    log = "hover-loss-4_lqi.csv"
+    assert (tmp_path / "sitl" / log).read_bytes() == (tmp_path / "inproc" / log).read_bytes()
     assert not instance_pids(n)
 
 

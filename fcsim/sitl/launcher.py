@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING
 from fcsim.sitl import credentials
 from fcsim.sitl.pacing import parse_speed
 from fcsim.sitl.signals import stops_held
+from firmware_py import forking
 from firmware_py.service import die_with_parent
 from firmware_py.transport import PortInUse, check_port_free, key, unix_endpoint, zenoh_port
 from firmware_py.zenoh_auth import runtime_dir
@@ -28,6 +29,12 @@ from firmware_py.zenoh_auth import runtime_dir
 if TYPE_CHECKING:  # the service needs none of these (the launcher of `fcsim sitl` stays light): scenarios do
     from fcsim.scenarios import Scenario
     from firmware_py.airframe import Airframe
+
+PHYSICS_MODULE = "fcsim.sitl.physics_process"
+FC_MODULE = "firmware_py.process"
+ENDPOINT_MODULE = "firmware_py.mavlink.server"  # the flight controller's child
+# What a launcher imports once to fork its processes instead of starting three interpreters (firmware_py.forking)
+PROCESS_MODULES = (PHYSICS_MODULE, FC_MODULE, ENDPOINT_MODULE)
 
 STOP_GRACE_S = 3.0
 STACK_DUMP_S = 0.3  # time given to a process that would not stop to print its stacks before SIGKILL
@@ -75,6 +82,35 @@ class InstanceConfig:
                 f"           (QGroundControl listens on 14550; MAVSDK: udpin://0.0.0.0:{api.rsplit(':', 1)[-1]})")
 
 
+_WARMED: set[tuple[str, str, str]] = set()  # (vehicle, plant, controller) warmed up in this launcher process
+
+
+def _warm_up_processes(config: InstanceConfig) -> None:
+    """In a launcher with one thread (`fcsim sitl`, `fcsim scenario --processes`, a campaign's pool worker): import
+    the instance's process modules here and run their warm-ups (numba's registries and compiled code loaded, the
+    controllers designed), once per vehicle, plant and controller, so that the processes forked from here
+    (firmware_py.forking) start with all of it done instead of each doing it again. Ctrl-C and SIGTERM are held
+    back meanwhile (fcsim.sitl.signals). A vehicle that does not load is left to the processes to report."""
+    if not forking.single_threaded():
+        return  # the processes will be exec'd: nothing here would reach them
+    key = (config.vehicle, config.plant or config.vehicle, config.controller)
+    with stops_held():
+        forking.preload(PROCESS_MODULES)
+        if key in _WARMED:
+            return
+        from fcsim.sitl.physics_process import warm_up
+        from firmware_py.airframe import AirframeError, load_airframe
+        from firmware_py.flight_controller import ControllerSettings, FlightController
+
+        try:
+            plant, vehicle = load_airframe(key[1]), load_airframe(key[0])
+        except (AirframeError, OSError):
+            return
+        warm_up(plant)
+        FlightController(vehicle, ControllerSettings(reduced_attitude=config.controller)).prepare()
+        _WARMED.add(key)
+
+
 def _die_with_parent(parent_pid: int):
     """preexec_fn of a child: get SIGTERM when the launcher dies (and exit at once if it died already)."""
 
@@ -95,7 +131,7 @@ class Instance:
         self.workdir = workdir
         self.log_out = log_out
         self.stderr = stderr
-        self.procs: dict[str, subprocess.Popen] = {}
+        self.procs: dict[str, subprocess.Popen | forking.ForkedProcess] = {}
         self.credentials: Path | None = None  # the instance's zenoh credentials
         self._made_credentials = False
 
@@ -119,16 +155,16 @@ class Instance:
                 check_port_free(zenoh_port(c.instance, role))
             except PortInUse as exc:
                 raise LaunchError(f"instance {c.instance}: {exc}") from exc
+        _warm_up_processes(c)
         self.credentials = self._make_credentials()
         common = ["--instance", str(c.instance), "--vehicle", c.vehicle, "--controller", c.controller,
                   "--mode", c.mode, "--zenoh-credentials", str(self.credentials)]
-        fc_cmd = [sys.executable, "-m", "firmware_py.process", *common, *c.fc_args]
+        fc_args = [*common, *c.fc_args]
         if not math.isinf(parse_speed(c.speed)):
-            fc_cmd.append("--no-spin")  # the physics paces: a frame comes every 2 ms / speed, no use spinning
-        phys_cmd = [sys.executable, "-m", "fcsim.sitl.physics_process", *common, "--seed", str(c.seed),
-                    "--speed", c.speed]
+            fc_args.append("--no-spin")  # the physics paces: a frame comes every 2 ms / speed, no use spinning
+        phys_args = [*common, "--seed", str(c.seed), "--speed", c.speed]
         if c.plant:
-            phys_cmd += ["--plant", c.plant]
+            phys_args += ["--plant", c.plant]
         if c.scenario:
             from fcsim.scenarios import SCENARIOS, controller_commands, scenario_to_json
             from firmware_py.script import CommandScript
@@ -136,15 +172,15 @@ class Instance:
             scenario = SCENARIOS[c.scenario] if isinstance(c.scenario, str) else c.scenario
             script = self.workdir / f"instance{c.instance}_script.json"
             script.write_text(CommandScript(controller_commands(scenario)).to_json())
-            fc_cmd += ["--script", str(script)]
+            fc_args += ["--script", str(script)]
             if isinstance(c.scenario, str):
-                phys_cmd += ["--scenario", c.scenario]
+                phys_args += ["--scenario", c.scenario]
             else:
                 scenario_file = self.workdir / f"instance{c.instance}_scenario.json"
                 scenario_file.write_text(scenario_to_json(scenario))
-                phys_cmd += ["--scenario-file", str(scenario_file)]
+                phys_args += ["--scenario-file", str(scenario_file)]
         if self.log_out:
-            phys_cmd += ["--log-out", str(self.log_out)]
+            phys_args += ["--log-out", str(self.log_out)]
         preexec = _die_with_parent(os.getpid())
         # In lockstep the two processes take turns and never run at once. On one core the hand-over is a local
         # wake-up instead of a cross-core one: on the virtual machine of 2026-12-15 that halved the round trip,
@@ -155,10 +191,9 @@ class Instance:
         # Ctrl-C from landing in a child between fork and exec. A Ctrl-C meanwhile is delivered right after.
         old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
         try:
-            self.procs["flight controller"] = subprocess.Popen(fc_cmd, preexec_fn=preexec,
-                                                               stderr=self.stderr, stdin=subprocess.DEVNULL)
-            self.procs["physics"] = subprocess.Popen(phys_cmd, preexec_fn=preexec, stderr=self.stderr,
-                                                     stdin=subprocess.DEVNULL)
+            self.procs["flight controller"] = forking.start(FC_MODULE, fc_args, stderr=self.stderr,
+                                                            in_child=preexec)
+            self.procs["physics"] = forking.start(PHYSICS_MODULE, phys_args, stderr=self.stderr, in_child=preexec)
             if cpu is not None:
                 for proc in self.procs.values():
                     with contextlib.suppress(OSError):  # the process may already have exited

@@ -1,0 +1,181 @@
+"""Starting a process of an SITL instance (`python -m MODULE ARGS`) as a fork of this one, when this one has already
+imported MODULE, instead of a new interpreter that imports it all again.
+
+Each process of an instance spends about a CPU-second importing numpy, numba, zenoh and pymavlink before it does
+anything (docs/environment.md, "An instance's CPU"); the physics, the flight controller and its MAVLink endpoint
+import mostly the same modules. A launcher that imports them once (`preload`) and forks its processes pays that
+once. A forked process is what the exec'd one would have been: `sys.argv` and its command line (/proc/PID/cmdline,
+ps, pkill -f) read `python -m MODULE ARGS`, its standard input is /dev/null, standard error where asked, the other
+inherited descriptors are closed but for `pass_fds`, handlers the parent set for signals are back at their
+defaults (ignored signals stay ignored, and the signal mask is inherited, as across exec), its atexit functions are
+its own, and it ends with its `main()`'s exit status (1 and a traceback for an exception).
+
+Forking is safe only in a process with one thread (no zenoh session yet, no thread pool: `fcsim sitl` sets
+OPENBLAS_NUM_THREADS=1) that preloaded the module; `start` falls back to exec otherwise, so a pytest worker or a
+Dask worker that starts an instance gets exec'd processes, as before.
+"""
+
+from __future__ import annotations
+
+import atexit
+import contextlib
+import gc
+import importlib
+import os
+import shlex
+import signal
+import subprocess
+import sys
+import time
+import traceback
+from collections.abc import Callable, Iterable
+from typing import IO
+
+_PRELOADED: set[str] = set()  # modules `start` may fork for (inherited by forked processes)
+
+
+def preload(modules: Iterable[str]) -> None:
+    """Import `modules` here, once, so that `start` can fork processes that run them."""
+    for module in modules:
+        importlib.import_module(module)
+        _PRELOADED.add(module)
+
+
+def single_threaded() -> bool:
+    """Whether this process has one thread (Linux: /proc/self/task; elsewhere, never assumed)."""
+    try:
+        return len(os.listdir("/proc/self/task")) == 1
+    except OSError:
+        return False
+
+
+def command_line(pid: int | str) -> list[str]:
+    """The words of a process's command line (/proc/PID/cmdline: NUL-separated as exec'd, space-separated where a
+    forked process wrote its title, firmware_py.forking). OSError if the process is gone."""
+    with open(f"/proc/{pid}/cmdline", "rb") as f:
+        return f.read().replace(b"\0", b" ").decode(errors="replace").split()
+
+
+class ForkedProcess:
+    """A forked child, with the part of subprocess.Popen's interface the launchers use."""
+
+    def __init__(self, pid: int, args: list[str]) -> None:
+        self.pid = pid
+        self.args = args
+        self.returncode: int | None = None  # as Popen: the exit status, or -N when killed by signal N
+
+    def poll(self) -> int | None:
+        if self.returncode is None:
+            try:
+                pid, status = os.waitpid(self.pid, os.WNOHANG)
+            except ChildProcessError:  # reaped elsewhere (Popen says 0 then too)
+                self.returncode = 0
+                return 0
+            if pid:
+                self.returncode = os.waitstatus_to_exitcode(status)
+        return self.returncode
+
+    def wait(self, timeout: float | None = None) -> int:
+        """The exit status; subprocess.TimeoutExpired after `timeout` s (as Popen)."""
+        deadline = None if timeout is None else time.monotonic() + timeout
+        delay = 0.0005
+        while self.poll() is None:
+            if deadline is not None and time.monotonic() >= deadline:
+                raise subprocess.TimeoutExpired(self.args, timeout)
+            time.sleep(delay)
+            delay = min(2 * delay, 0.02)
+        return self.returncode
+
+    def send_signal(self, signum: int) -> None:
+        if self.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(self.pid, signum)
+
+    def terminate(self) -> None:
+        self.send_signal(signal.SIGTERM)
+
+    def kill(self) -> None:
+        self.send_signal(signal.SIGKILL)
+
+
+def start(module: str, args: list[str], *, stderr: IO | int | None = None, pass_fds: tuple[int, ...] = (),
+          in_child: Callable[[], None] | None = None) -> subprocess.Popen | ForkedProcess:
+    """`python -m module *args`, with standard input /dev/null and standard error `stderr` (None: this one's),
+    descriptors `pass_fds` kept open; `in_child` runs in the new process first (Popen's preexec_fn). A fork of this
+    process where `module` is preloaded and this process has one thread, else a new interpreter."""
+    if module not in _PRELOADED or stderr in (subprocess.PIPE, subprocess.STDOUT) or not single_threaded():
+        return subprocess.Popen([sys.executable, "-m", module, *args], stdin=subprocess.DEVNULL, stderr=stderr,
+                                pass_fds=pass_fds, preexec_fn=in_child)
+    argv = [sys.executable, "-m", module, *args]
+    for stream in (sys.stdout, sys.stderr):  # nothing buffered here is written twice
+        with contextlib.suppress(Exception):
+            stream.flush()
+    gc.collect()  # garbage of this process is not inherited, to be finalised (closing descriptors) in the child
+    pid = os.fork()
+    if pid:
+        return ForkedProcess(pid, argv)
+    code = 1
+    try:
+        _become(module, argv, stderr, pass_fds)
+        if in_child is not None:
+            in_child()
+        code = _run(importlib.import_module(module).main, args)
+    finally:
+        for stream in (sys.stdout, sys.stderr):
+            with contextlib.suppress(Exception):
+                stream.flush()
+        os._exit(code)
+
+
+def _become(module: str, argv: list[str], stderr: IO | int | None, pass_fds: tuple[int, ...]) -> None:
+    """In the forked child: the state an exec'd `python -m module` would start in."""
+    _redirect(0, os.devnull, os.O_RDONLY)
+    if stderr == subprocess.DEVNULL:
+        _redirect(2, os.devnull, os.O_WRONLY)
+    elif stderr is not None:
+        fd = stderr.fileno() if hasattr(stderr, "fileno") else stderr
+        if fd != 2:
+            os.dup2(fd, 2)
+    keep = sorted({0, 1, 2, *pass_fds})
+    for low, high in zip(keep, [*keep[1:], os.sysconf("SC_OPEN_MAX")], strict=True):
+        os.closerange(low + 1, high)
+    for signum in signal.valid_signals():
+        with contextlib.suppress(OSError, ValueError):
+            if callable(signal.getsignal(signum)) and signal.getsignal(signum) is not signal.default_int_handler:
+                signal.signal(signum, signal.default_int_handler if signum == signal.SIGINT else signal.SIG_DFL)
+    atexit._clear()  # the parent's exit functions are the parent's
+    sys.argv = [module, *argv[3:]]
+    with contextlib.suppress(ImportError):
+        import setproctitle
+
+        setproctitle.setproctitle(shlex.join(argv))
+
+
+def _redirect(fd: int, path: str, flags: int) -> None:
+    opened = os.open(path, flags)
+    os.dup2(opened, fd)
+    os.close(opened)
+
+
+def _run(main: Callable[[list[str]], int | None], args: list[str]) -> int:
+    """main(args)'s exit status, as the interpreter would give it for `sys.exit(main())`; then the atexit functions."""
+    try:
+        code = main(args)
+    except SystemExit as exc:
+        code = exc.code
+    except KeyboardInterrupt:  # as the interpreter ends then: killed by SIGINT
+        atexit._run_exitfuncs()
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+        os.kill(os.getpid(), signal.SIGINT)
+        code = 128 + signal.SIGINT
+    except BaseException:
+        traceback.print_exc()
+        code = 1
+    atexit._run_exitfuncs()
+    if code is None:
+        return 0
+    if isinstance(code, int):
+        return code & 0xFF
+    print(code, file=sys.stderr)  # sys.exit("message")
+    return 1
