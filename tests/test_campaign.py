@@ -240,3 +240,17 @@ def test_a_value_listed_twice_is_one_group_of_the_summary() -> None:
     assert summary["per_axis"]["rotors"] == [
         {"value": "4", "cases": 2, "survived": 1, "survival_rate": 0.5},
         {"value": "2,4", "cases": 1, "survived": 1, "survival_rate": 1.0}]
+
+
+def test_the_report_draws_cases_whose_values_coincide(tmp_path) -> None:
+    """Two cases whose deviations differ in the last bits (two heights of a hover) and one latency: the histograms
+    get one bin around them instead of numpy's "too many bins for data range" error, and every plot is written."""
+    from fcsim.campaign.report import draw_report
+
+    spec = parse_spec(spec_text(rotors='rotors = ["4"]'))
+    rows = [{"case_id": f"c{i}", "rotors": "4", "height_m": h, "survived": True, "outcome": "LANDED",
+             "detect_latency_s": 0.05 if i else math.nan, "max_deviation_m": 0.20207569042611362 - i * 6e-16,
+             "false_alarms": 0} for i, h in enumerate([1.5, 2.0])]
+    paths = draw_report(spec, rows, tmp_path)
+    assert {p.name for p in paths} >= {"outcomes.png", "detect_latency.png", "deviation.png"}
+    assert all(p.stat().st_size > 1000 for p in paths)

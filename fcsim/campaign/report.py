@@ -17,6 +17,7 @@ from fcsim.campaign.axes import AXIS, ValueKind
 from fcsim.campaign.spec import Range, Spec
 
 BINS = 8  # a sampled range is shown in this many equal bins
+HISTOGRAM_BINS = 30  # of the latency and deviation histograms
 NAN = float("nan")
 
 
@@ -198,6 +199,16 @@ def _outcomes(spec: Spec, rows: list[dict], out: Path) -> Path:
     return path
 
 
+def _bin_edges(values: list[float], count: int = HISTOGRAM_BINS) -> np.ndarray:
+    """`count` equal bins over the values' range, or one bin around them where they (all but) coincide (the same
+    deviation to the last bits in two cases: numpy cannot cut a span of 1e-16 into 30 bins)."""
+    low, high = min(values), max(values)
+    if high - low <= 1e-9 * max(1.0, abs(low), abs(high)):
+        half = max(0.05 * abs(low), 1e-3)
+        return np.array([low - half, high + half])
+    return np.linspace(low, high, count + 1)
+
+
 def _histogram(rows: list[dict], column: str, scale: float, label: str, path: Path, spec: Spec,
                empty: str) -> Path:
     fig = _figure(7.0, 3.5)
@@ -205,7 +216,7 @@ def _histogram(rows: list[dict], column: str, scale: float, label: str, path: Pa
     survived = [scale * r[column] for r in rows if r["survived"] and _finite(r.get(column))]
     lost = [scale * r[column] for r in rows if not r["survived"] and _finite(r.get(column))]
     if survived or lost:
-        ax.hist([survived, lost], bins=30, stacked=True, color=["C2", "C3"],
+        ax.hist([survived, lost], bins=_bin_edges(survived + lost), stacked=True, color=["C2", "C3"],
                 label=[f"survived ({len(survived)})", f"not survived ({len(lost)})"])
         ax.legend(fontsize=8)
     else:
