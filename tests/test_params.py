@@ -311,3 +311,33 @@ def test_write_behind_reports_a_failed_save_and_keeps_the_value(path: Path, monk
     assert store.close(5.0)
     assert store.get("MPC_XY_CRUISE") == 3.0 and not path.exists()
     assert len(errors) == 1 and "not saved" in errors[0] and "No space left" in errors[0]
+
+
+def test_a_list_and_an_echo_say_while_they_are_going_out(tmp_path):
+    """The endpoint rounds every POLL_S only while a list is streamed or an echo waits for the disk (idle it waits
+    IDLE_POLL_S): both say so, and stop saying so once done."""
+    from firmware_py.mavlink.link import mavlink
+    from firmware_py.mavlink.param_protocol import DurableEchoes, ParamLists, handle_param_message
+
+    store = ParamStore(tmp_path / "params.json")
+    store.write_behind(on_error=lambda text: None)
+    lists, echoes, sent = ParamLists(store), DurableEchoes(store), []
+    assert not lists.streaming and not echoes.waiting
+    request = mavlink.MAVLink_param_request_list_message(1, 1)
+    assert handle_param_message(request, store, sent.append, print, lists, "peer", echoes)
+    assert lists.streaming
+    deadline = time.monotonic() + 10.0
+    while lists.streaming and time.monotonic() < deadline:
+        lists.tick()
+        time.sleep(0.002)
+    assert not lists.streaming and len(sent) == store.count
+    spec = next(s for s in PARAMETERS if not s.read_only and s.type == mavlink.MAV_PARAM_TYPE_REAL32)
+    set_it = mavlink.MAVLink_param_set_message(1, 1, spec.name.encode(), float(spec.default), spec.type)
+    before = len(sent)
+    handle_param_message(set_it, store, sent.append, print, lists, "peer", echoes)
+    assert echoes.waiting == (len(sent) == before)  # waiting for the writer's thread, or already echoed
+    while echoes.waiting and time.monotonic() < deadline:
+        echoes.tick()
+        time.sleep(0.002)
+    assert not echoes.waiting and len(sent) == before + 1 and sent[-1].get_type() == "PARAM_VALUE"
+    assert store.close()

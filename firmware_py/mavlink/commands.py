@@ -204,6 +204,11 @@ class CommandRouter:
     def _ack(self, link: Link, addr: Address, cmd: Command, result: int) -> None:
         link.send(S.MAVLink_command_ack_message(cmd.command, result, 0, 0, cmd.sender[0], cmd.sender[1]), addr)
 
+    @property
+    def pending(self) -> bool:
+        """Whether a command waits for the control loop's answer (or its ACK_DEADLINE_S)."""
+        return bool(self._pending)
+
     def flush(self) -> None:
         """Send the answers the control loop gave, and give up on requests it has not taken in time."""
         while not self._acks.empty():

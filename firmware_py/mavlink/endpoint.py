@@ -39,7 +39,10 @@ from firmware_py.mavlink.relay import EndpointBridge
 from firmware_py.mavlink.signing import KeyStore, Signing
 
 S = mavlink
-POLL_S = 0.002  # wall s: the longest wait between two rounds (heartbeat, streams, command deadlines)
+POLL_S = 0.002  # wall s: the longest wait between two rounds while a reply is going out (a parameter list, a
+# PARAM_SET's echo, a command's deadline)
+IDLE_POLL_S = 0.02  # wall s: ... otherwise (heartbeat, mission retries, the link-loss times: tens of ms); a datagram
+# or a message of the flight controller (its state, 100 times a second of sim time) starts a round at once
 MIN_ROUND_S = 0.0005  # wall s: the shortest time between two rounds (a flood is handled in batches)
 MIN_INTERVAL_S = 0.002  # the fastest stream SET_MESSAGE_INTERVAL can ask for (the 500 Hz control loop)
 STATE_PERIOD_MAX_S = 0.01  # sim s: a state at least this often keeps the slower streams' sample times regular
@@ -145,7 +148,7 @@ class MavlinkEndpoint:
         sources = [link.fileno() for link in self.links] + [self.bridge.channel.sock.fileno()]
         last = 0.0
         while not stopped() and not self.bridge.stopping:
-            select.select(sources, [], [], POLL_S)
+            select.select(sources, [], [], POLL_S if self._replying() else IDLE_POLL_S)
             wait = last + MIN_ROUND_S - time.monotonic()
             if wait > 0:
                 time.sleep(wait)
@@ -158,6 +161,11 @@ class MavlinkEndpoint:
                 self.counts["internal_errors"] += 1
                 if self.counts["internal_errors"] <= 5:
                     self.log(f"internal error (ignored): {exc!r}")
+
+    def _replying(self) -> bool:
+        """Whether replies are going out that are paced or timed to a few ms (an idle endpoint wakes less often:
+        it stood at 0.12 cores at speed 1 with a round every POLL_S)."""
+        return self.param_lists.streaming or self.param_echoes.waiting or self.router.pending
 
     def poll(self) -> None:
         """One round: what the flight controller sent, every datagram waiting, answers, telemetry due."""

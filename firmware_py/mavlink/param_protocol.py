@@ -50,6 +50,11 @@ class ParamLists:
             self._lists.pop(next(iter(self._lists)))
             self.dropped += 1
 
+    @property
+    def streaming(self) -> bool:
+        """Whether a list is going out."""
+        return bool(self._lists)
+
     def tick(self) -> None:
         """Send what is due of every list."""
         now = time.monotonic()
@@ -81,6 +86,11 @@ class DurableEchoes:
     def add(self, generation: int, send: Send, echo: mavlink.MAVLink_message) -> None:
         self._waiting.append((generation, send, echo, time.monotonic()))
         self.tick()
+
+    @property
+    def waiting(self) -> bool:
+        """Whether an echo waits for its value to reach the disk."""
+        return bool(self._waiting)
 
     def tick(self) -> None:
         if not self._waiting:
