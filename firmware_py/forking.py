@@ -110,15 +110,22 @@ def start(module: str, args: list[str], *, stderr: IO | int | None = None, pass_
     for stream in (sys.stdout, sys.stderr):  # nothing buffered here is written twice
         with contextlib.suppress(Exception):
             stream.flush()
-    gc.collect()  # garbage of this process is not inherited, to be finalised (closing descriptors) in the child
+    # What exists now is never collected in the child: no finaliser of this process's garbage runs there (a file
+    # object's would close a descriptor number the child may have reused). Here it is collectable again at once.
+    gc.freeze()
     pid = os.fork()
     if pid:
+        gc.unfreeze()
         return ForkedProcess(pid, argv)
     code = 1
     try:
-        _become(module, argv, stderr, pass_fds)
-        if in_child is not None:
-            in_child()
+        try:
+            _become(module, argv, stderr, pass_fds)
+            if in_child is not None:
+                in_child()
+        except BaseException:  # as Popen's preexec_fn failing: said, and no main
+            traceback.print_exc()
+            raise
         code = _run(importlib.import_module(module).main, args)
     finally:
         for stream in (sys.stdout, sys.stderr):
