@@ -2,10 +2,11 @@
 
     .venv/bin/python benchmarks/instance_cpu.py                    # speeds 1 and 4, 3 instances each, a table
     .venv/bin/python benchmarks/instance_cpu.py --speed 2 --repeat 5 --idle-s 20 --json
+    .venv/bin/python benchmarks/instance_cpu.py --controller mpc --speed 1 --repeat 2
 
-Each instance is started as the tests start one (fcsim.testing.start_sitl: `fcsim sitl`, lockstep at --speed, LQI,
-MAVLink on); "boot" is the CPU time (user + system, /proc/PID/stat) each process has used when the instance is
-ready, "idle" what each uses over the next --idle-s seconds of wall clock, disarmed on the ground, as cores
+Each instance is started as the tests start one (fcsim.testing.start_sitl: `fcsim sitl`, lockstep at --speed, LQI
+or --controller, MAVLink on); "boot" is the CPU time (user + system, /proc/PID/stat) each process has used when the
+instance is ready, "idle" what each uses over the next --idle-s seconds of wall clock, disarmed on the ground, as cores
 (CPU s per wall s), and how much each process's resident memory grew meanwhile (MB; a long --idle-s at a high
 --speed shows whether it levels off). The median over --repeat instances is reported. The test suite is mostly
 this: about 70 instances come up in `make test`, and each stands or flies for tens of seconds
@@ -41,9 +42,9 @@ def rss_mb(pid: int) -> float:
         return next(int(line.split()[1]) for line in f if line.startswith("VmRSS")) / 1024
 
 
-def measure(speed: str, idle_s: float) -> dict[str, dict[str, float]]:
+def measure(speed: str, idle_s: float, controller: str = "lqi") -> dict[str, dict[str, float]]:
     """{"boot": {process: CPU s}, "idle": {process: cores}, "growth": {process: MB}} of one instance."""
-    with start_sitl(speed=speed) as sitl:
+    with start_sitl(speed=speed, controller=controller) as sitl:
         pids = {**instance_processes(sitl.instance), "launcher": sitl.process.pid}
         boot = {name: cpu_s(pid) for name, pid in pids.items()}
         memory = {name: rss_mb(pid) for name, pid in pids.items()}
@@ -58,6 +59,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--speed", action="append", help="lockstep speed (may be given more than once; default 1, 4)")
     parser.add_argument("--repeat", type=int, default=3, help="instances per speed, the median is reported")
     parser.add_argument("--idle-s", type=float, default=10.0, help="wall seconds measured on the ground")
+    parser.add_argument("--controller", choices=("lqi", "mpc"), default="lqi", help="reduced-attitude controller")
     parser.add_argument("--json", action="store_true", help="print a JSON document instead of the table")
     args = parser.parse_args(argv)
     if args.repeat < 1 or args.idle_s <= 0:
@@ -67,11 +69,12 @@ def main(argv: list[str] | None = None) -> int:
         runs = []
         for i in range(args.repeat):
             print(f"speed {speed}: instance {i + 1}/{args.repeat} ...", file=sys.stderr, flush=True)
-            runs.append(measure(speed, args.idle_s))
+            runs.append(measure(speed, args.idle_s, args.controller))
         results[speed] = {part: {p: statistics.median(r[part][p] for r in runs) for p in PROCESSES}
                           for part in PARTS}
     if args.json:
-        print(json.dumps({"idle_s": args.idle_s, "repeat": args.repeat, "speeds": results}, indent=2))
+        print(json.dumps({"idle_s": args.idle_s, "repeat": args.repeat, "controller": args.controller,
+                          "speeds": results}, indent=2))
         return 0
     print(f"{'speed':>5}  {'what':<22}" + "".join(f"{p:>10}" for p in PROCESSES) + f"{'total':>10}")
     for speed, r in results.items():
