@@ -44,8 +44,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO
 
-from fcsim.sitl.launcher import _die_with_parent
-from firmware_py.forking import command_line
+from firmware_py.forking import PARENT_PID_ENV, command_line
 from firmware_py.mavlink.ports import API_LOCAL_BASE, API_REMOTE_BASE, GCS_LOCAL_BASE
 from firmware_py.transport import zenoh_port
 
@@ -184,9 +183,10 @@ def start_sitl(*, speed: str = "1", controller: str = "lqi", vehicle: str = "mue
         args = ("--instance", str(n), "--speed", speed, "--controller", controller, "--vehicle", vehicle,
                 "--seed", str(seed), "--params", str(params), "--gcs-target", f"127.0.0.1:{gcs_port}", *extra)
         with open(log_path, "wb") as out:
+            # It dies with this process (`fcsim sitl` asks Linux itself: no preexec_fn beside this one's threads).
             proc = subprocess.Popen([sys.executable, "-m", "fcsim.cli", "sitl", *args], stdout=out,
                                     stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                    preexec_fn=_die_with_parent(os.getpid()))
+                                    env={**os.environ, PARENT_PID_ENV: str(os.getpid())})
         sitl = RunningSitl(n, proc, params, gcs_port, log_path, args)
         try:
             _wait_ready(sitl, ready_timeout)

@@ -12,13 +12,16 @@ its own, and it ends with its `main()`'s exit status (1 and a traceback for an e
 
 Forking is safe only in a process with one thread (no zenoh session yet, no thread pool: `fcsim sitl` sets
 OPENBLAS_NUM_THREADS=1) that preloaded the module; `start` falls back to exec otherwise, so a pytest worker or a
-Dask worker that starts an instance gets exec'd processes, as before.
+Dask worker that starts an instance gets exec'd processes, as before. Either way no Python code runs between a
+fork and an exec (no preexec_fn: unsafe beside other threads); an exec'd process asked to die with its parent
+learns its parent's pid from PARENT_PID_ENV and asks Linux itself (`die_with_named_parent`, first in its main()).
 """
 
 from __future__ import annotations
 
 import atexit
 import contextlib
+import ctypes
 import gc
 import importlib
 import os
@@ -32,6 +35,19 @@ from collections.abc import Callable, Iterable
 from typing import IO
 
 _PRELOADED: set[str] = set()  # modules `start` may fork for (inherited by forked processes)
+PARENT_PID_ENV = "FCSIM_PARENT_PID"  # the pid an exec'd process is to die with (die_with_named_parent)
+PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+try:  # resolved at import, not in a forked child
+    _LIBC: ctypes.CDLL | None = ctypes.CDLL(None, use_errno=True)
+except OSError:
+    _LIBC = None
+
+
+def die_with_parent(signum: int = signal.SIGTERM) -> None:
+    """Ask Linux to send this process `signum` when its parent dies (PR_SET_PDEATHSIG); nothing elsewhere."""
+    if _LIBC is not None:
+        with contextlib.suppress(AttributeError):
+            _LIBC.prctl(PR_SET_PDEATHSIG, signum)
 
 
 def preload(modules: Iterable[str]) -> None:
@@ -39,6 +55,18 @@ def preload(modules: Iterable[str]) -> None:
     for module in modules:
         importlib.import_module(module)
         _PRELOADED.add(module)
+
+
+def die_with_named_parent() -> None:
+    """First thing in the main() of a process `start` may exec with dies_with_parent: SIGTERM when the parent named
+    by PARENT_PID_ENV dies (PR_SET_PDEATHSIG), and exit at once if it died before. The variable is removed, so
+    this process's own children are not tied to its parent. Nothing without it (a process started by hand)."""
+    named = os.environ.pop(PARENT_PID_ENV, None)
+    if named is None:
+        return
+    die_with_parent(signal.SIGTERM)
+    if str(os.getppid()) != named:
+        os._exit(1)
 
 
 def single_threaded() -> bool:
@@ -99,14 +127,19 @@ class ForkedProcess:
 
 
 def start(module: str, args: list[str], *, stderr: IO | int | None = None, pass_fds: tuple[int, ...] = (),
-          in_child: Callable[[], None] | None = None) -> subprocess.Popen | ForkedProcess:
+          dies_with_parent: bool = False) -> subprocess.Popen | ForkedProcess:
     """`python -m module *args`, with standard input /dev/null and standard error `stderr` (None: this one's),
-    descriptors `pass_fds` kept open; `in_child` runs in the new process first (Popen's preexec_fn). A fork of this
-    process where `module` is preloaded and this process has one thread, else a new interpreter."""
+    descriptors `pass_fds` kept open; `dies_with_parent`: it gets SIGTERM when this process dies, and exits at once
+    if this one died before it could ask (an exec'd process asks in its main(), `die_with_named_parent`). A fork of
+    this process where `module` is preloaded and this process has one thread, else a new interpreter."""
     if module not in _PRELOADED or stderr in (subprocess.PIPE, subprocess.STDOUT) or not single_threaded():
+        # No preexec_fn: Python code between fork and exec is unsafe where other threads run (a gRPC client's
+        # in a pytest worker aborted such a child: "epoll_wait error: Bad file descriptor").
+        env = {**os.environ, PARENT_PID_ENV: str(os.getpid())} if dies_with_parent else None
         return subprocess.Popen([sys.executable, "-m", module, *args], stdin=subprocess.DEVNULL, stderr=stderr,
-                                pass_fds=pass_fds, preexec_fn=in_child)
+                                pass_fds=pass_fds, env=env)
     argv = [sys.executable, "-m", module, *args]
+    parent = os.getpid()
     for stream in (sys.stdout, sys.stderr):  # nothing buffered here is written twice
         with contextlib.suppress(Exception):
             stream.flush()
@@ -121,9 +154,11 @@ def start(module: str, args: list[str], *, stderr: IO | int | None = None, pass_
     try:
         try:
             _become(module, argv, stderr, pass_fds)
-            if in_child is not None:
-                in_child()
-        except BaseException:  # as Popen's preexec_fn failing: said, and no main
+            if dies_with_parent:
+                die_with_parent(signal.SIGTERM)
+                if os.getppid() != parent:  # it died before the request took effect
+                    os._exit(1)
+        except BaseException:  # said, and no main
             traceback.print_exc()
             raise
         code = _run(importlib.import_module(module).main, args)

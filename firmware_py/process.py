@@ -408,6 +408,7 @@ def default_params_path(instance: int) -> Path:
 
 
 def main(argv: list[str] | None = None) -> int:
+    forking.die_with_named_parent()  # when a launcher with threads exec'd this process
     args = build_parser().parse_args(argv)
     if args.params is None:
         args.params = default_params_path(args.instance)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import contextlib
 import ctypes
 import faulthandler
 import gc
@@ -122,18 +121,10 @@ def host_steal_s() -> float | None:
         return None
 
 
-PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
-try:  # resolved at import, not in a forked child: between fork and exec a child only makes the call
+try:
     _LIBC: ctypes.CDLL | None = ctypes.CDLL(None, use_errno=True)
 except OSError:
     _LIBC = None
-
-
-def die_with_parent(signum: int = signal.SIGTERM) -> None:
-    """Ask Linux to send this process `signum` when its parent dies (PR_SET_PDEATHSIG); nothing elsewhere."""
-    if _LIBC is not None:
-        with contextlib.suppress(AttributeError):
-            _LIBC.prctl(PR_SET_PDEATHSIG, signum)
 
 
 MCL_CURRENT, MCL_FUTURE, MCL_ONFAULT = 1, 2, 4  # <sys/mman.h>

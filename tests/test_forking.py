@@ -5,8 +5,10 @@ Each case runs in a fresh interpreter (a pytest worker has threads: it never for
 from __future__ import annotations
 
 import json
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -16,6 +18,9 @@ PROBE = '''
 import atexit, json, os, signal, sys
 
 def main(argv):
+    from firmware_py.forking import PARENT_PID_ENV, command_line, die_with_named_parent
+
+    die_with_named_parent()  # as the instance's processes do first
     fds = []
     for fd in range(256):
         try:
@@ -23,15 +28,17 @@ def main(argv):
             fds.append(fd)
         except OSError:
             pass
-    with open("/proc/self/cmdline", "rb") as f:
-        cmdline = f.read().replace(b"\\0", b" ").decode().split()
+    cmdline = command_line("self")
     print(json.dumps({
         "argv": sys.argv, "cmdline": cmdline, "fds": fds, "pid": os.getpid(), "ppid": os.getppid(),
         "stdin_is_devnull": os.path.samestat(os.fstat(0), os.stat(os.devnull)),
         "sigterm_default": signal.getsignal(signal.SIGTERM) is signal.SIG_DFL,
         "sigint_keyboard_interrupt": signal.getsignal(signal.SIGINT) is signal.default_int_handler,
         "sigusr2_ignored": signal.getsignal(signal.SIGUSR2) is signal.SIG_IGN,
+        "parent_pid_env": os.environ.get(PARENT_PID_ENV),
     }), flush=True)
+    if argv[0] == "sleep":
+        signal.pause()
     print("probe's own stderr line", file=sys.stderr)
     atexit.register(lambda: print("probe's atexit", flush=True))
     if argv[0] == "raise":
@@ -109,3 +116,50 @@ def test_without_the_preload_or_with_a_second_thread_the_process_is_exec_d(tmp_p
     assert probe["argv"][1:] == ["5", "--flag", "two words"]
     assert launcher["not_passed"] not in probe["fds"] and probe["sigterm_default"]
     assert err.strip() == "probe's own stderr line"
+
+
+ORPHANING = """
+import os, signal, sys, threading
+from firmware_py import forking
+
+forking.preload(["probe"])
+if sys.argv[1] == "exec":
+    threading.Thread(target=threading.Event().wait, daemon=True).start()
+proc = forking.start("probe", ["sleep"], dies_with_parent=True)
+print(type(proc).__name__, proc.pid, flush=True)
+sys.stdin.readline()  # the test has seen the probe start
+os.kill(os.getpid(), signal.SIGKILL)
+"""
+
+
+@pytest.mark.parametrize("how", ["fork", "exec"])
+def test_a_process_started_to_die_with_its_parent_does_when_it_is_killed(tmp_path, how):
+    """dies_with_parent, forked (PR_SET_PDEATHSIG asked in the child) or exec'd beside a second thread (the child
+    asks itself, from PARENT_PID_ENV, which its own children do not inherit): SIGKILL of the parent ends it."""
+    (tmp_path / "probe.py").write_text(PROBE)
+    repo = Path(__file__).resolve().parent.parent
+    env = {"PATH": "/usr/bin:/bin", "PYTHONPATH": f"{tmp_path}:{repo}", "OPENBLAS_NUM_THREADS": "1"}
+    launcher = subprocess.Popen([sys.executable, "-c", ORPHANING, how], env=env, stdin=subprocess.PIPE,
+                                stdout=subprocess.PIPE, text=True)
+    try:
+        kind, pid = launcher.stdout.readline().split()
+        probe = json.loads(launcher.stdout.readline())  # the probe's report: it runs
+        assert kind == ("ForkedProcess" if how == "fork" else "Popen") and probe["pid"] == int(pid)
+        assert probe["parent_pid_env"] is None  # taken out of its environment (or never set, forked)
+        launcher.stdin.write("go\n")
+        launcher.stdin.flush()
+        assert launcher.wait(timeout=60) == -signal.SIGKILL
+        deadline = time.monotonic() + 30
+        while _state(pid) not in ("Z", "gone") and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert _state(pid) in ("Z", "gone"), "the probe outlived its parent"
+    finally:
+        launcher.kill()
+
+
+def _state(pid: str) -> str:
+    """A process's state letter (/proc/PID/stat), "gone" once it is."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return "gone"

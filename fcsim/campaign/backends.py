@@ -73,7 +73,7 @@ def fly_in_worker(case: Case, processes: bool) -> dict:
 
 def _init_local_worker() -> None:
     """A local pool worker: dies with the campaign (even a SIGKILLed one) and leaves Ctrl-C to it."""
-    from firmware_py.service import die_with_parent
+    from firmware_py.forking import die_with_parent
 
     die_with_parent(signal.SIGKILL)
     signal.signal(signal.SIGINT, signal.SIG_IGN)

@@ -99,6 +99,9 @@ def run(args: argparse.Namespace) -> int:
     # Ctrl-C (SIGINT to the whole foreground group: the children get it too) and SIGTERM stop the service
     # cleanly with status 0 at any point, also while the processes are still starting.
     from fcsim.sitl.signals import terminal_foreground
+    from firmware_py.forking import die_with_named_parent
+
+    die_with_named_parent()  # started by fcsim.testing.start_sitl: die with the test
 
     signal.signal(signal.SIGTERM, _interrupt)
     try:

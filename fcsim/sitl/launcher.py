@@ -22,7 +22,6 @@ from fcsim.sitl import credentials
 from fcsim.sitl.pacing import parse_speed
 from fcsim.sitl.signals import stops_held
 from firmware_py import forking
-from firmware_py.service import die_with_parent
 from firmware_py.transport import PortInUse, check_port_free, key, unix_endpoint, zenoh_port
 from firmware_py.zenoh_auth import runtime_dir
 
@@ -111,17 +110,6 @@ def _warm_up_processes(config: InstanceConfig) -> None:
         _WARMED.add(key)
 
 
-def _die_with_parent(parent_pid: int):
-    """preexec_fn of a child: get SIGTERM when the launcher dies (and exit at once if it died already)."""
-
-    def child() -> None:
-        die_with_parent(signal.SIGTERM)
-        if os.getppid() != parent_pid:  # the launcher died before the prctl took effect
-            os._exit(1)
-
-    return child
-
-
 class Instance:
     """The two processes of one SITL instance."""
 
@@ -181,7 +169,6 @@ class Instance:
                 phys_args += ["--scenario-file", str(scenario_file)]
         if self.log_out:
             phys_args += ["--log-out", str(self.log_out)]
-        preexec = _die_with_parent(os.getpid())
         # In lockstep the two processes take turns and never run at once. On one core the hand-over is a local
         # wake-up instead of a cross-core one: on the virtual machine of 2026-12-15 that halved the round trip,
         # on that of 2026-12-18 (zenoh on one worker thread) it lengthened it by 15-25 %. Off by default.
@@ -192,8 +179,9 @@ class Instance:
         old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
         try:
             self.procs["flight controller"] = forking.start(FC_MODULE, fc_args, stderr=self.stderr,
-                                                            in_child=preexec)
-            self.procs["physics"] = forking.start(PHYSICS_MODULE, phys_args, stderr=self.stderr, in_child=preexec)
+                                                            dies_with_parent=True)
+            self.procs["physics"] = forking.start(PHYSICS_MODULE, phys_args, stderr=self.stderr,
+                                                  dies_with_parent=True)
             if cpu is not None:
                 for proc in self.procs.values():
                     with contextlib.suppress(OSError):  # the process may already have exited

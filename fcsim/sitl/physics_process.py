@@ -27,7 +27,7 @@ from fcsim.flightlog import WorldEvent
 from fcsim.runner import CONTROL_PERIOD_S, ScenarioWorld
 from fcsim.scenarios import SCENARIOS, scenario_from_json, service_scenario
 from fcsim.sitl.pacing import Pacer, parse_speed
-from firmware_py import wire
+from firmware_py import forking, wire
 from firmware_py.airframe import AirframeError, load_airframe
 from firmware_py.frames import ActuatorFrame
 from firmware_py.service import FrameGate, serve, settle_memory, timing_samples
@@ -295,6 +295,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    forking.die_with_named_parent()  # when a launcher with threads exec'd this process
     args = build_parser().parse_args(argv)
     if args.instance < 0:
         log("--instance must be >= 0")

@@ -24,12 +24,13 @@ import socket
 import sys
 from pathlib import Path
 
+from firmware_py.forking import die_with_parent
 from firmware_py.mavlink.endpoint import EndpointConfig, MavlinkEndpoint
 from firmware_py.mavlink.link import LinkError
 from firmware_py.mavlink.params import ParamStore
 from firmware_py.mavlink.relay import Channel, EndpointBridge, RelayClosed
 from firmware_py.mavlink.signing import KEY_FILE, KeyStore
-from firmware_py.service import die_with_parent, lock_memory
+from firmware_py.service import lock_memory
 
 CONFIG_TIMEOUT_S = 30.0
 PARAMS_CLOSE_S = 5.0  # wall s to finish a parameter save at exit (a slow disk)
