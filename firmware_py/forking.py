@@ -62,10 +62,14 @@ def die_with_named_parent() -> None:
     by PARENT_PID_ENV dies (PR_SET_PDEATHSIG), and exit at once if it died before. The variable is removed, so
     this process's own children are not tied to its parent. Nothing without it (a process started by hand)."""
     named = os.environ.pop(PARENT_PID_ENV, None)
-    if named is None:
-        return
+    if named is not None:
+        _die_with(int(named) if named.isdigit() else -1)  # not a pid: no parent of this process
+
+
+def _die_with(parent: int) -> None:
+    """SIGTERM when `parent` dies; exit at once if it died before the request took effect."""
     die_with_parent(signal.SIGTERM)
-    if str(os.getppid()) != named:
+    if os.getppid() != parent:
         os._exit(1)
 
 
@@ -140,9 +144,7 @@ def start(module: str, args: list[str], *, stderr: IO | int | None = None, pass_
                                 pass_fds=pass_fds, env=env)
     argv = [sys.executable, "-m", module, *args]
     parent = os.getpid()
-    for stream in (sys.stdout, sys.stderr):  # nothing buffered here is written twice
-        with contextlib.suppress(Exception):
-            stream.flush()
+    _flush_stdio()  # nothing buffered here is written twice
     # What exists now is never collected in the child: no finaliser of this process's garbage runs there (a file
     # object's would close a descriptor number the child may have reused). Here it is collectable again at once.
     gc.freeze()
@@ -155,18 +157,20 @@ def start(module: str, args: list[str], *, stderr: IO | int | None = None, pass_
         try:
             _become(module, argv, stderr, pass_fds)
             if dies_with_parent:
-                die_with_parent(signal.SIGTERM)
-                if os.getppid() != parent:  # it died before the request took effect
-                    os._exit(1)
+                _die_with(parent)
         except BaseException:  # said, and no main
             traceback.print_exc()
             raise
         code = _run(importlib.import_module(module).main, args)
     finally:
-        for stream in (sys.stdout, sys.stderr):
-            with contextlib.suppress(Exception):
-                stream.flush()
+        _flush_stdio()
         os._exit(code)
+
+
+def _flush_stdio() -> None:
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
 
 
 def _become(module: str, argv: list[str], stderr: IO | int | None, pass_fds: tuple[int, ...]) -> None:
@@ -183,7 +187,8 @@ def _become(module: str, argv: list[str], stderr: IO | int | None, pass_fds: tup
         os.closerange(low + 1, high)
     for signum in signal.valid_signals():
         with contextlib.suppress(OSError, ValueError):
-            if callable(signal.getsignal(signum)) and signal.getsignal(signum) is not signal.default_int_handler:
+            handler = signal.getsignal(signum)
+            if callable(handler) and handler is not signal.default_int_handler:
                 signal.signal(signum, signal.default_int_handler if signum == signal.SIGINT else signal.SIG_DFL)
     atexit._clear()  # the parent's exit functions are the parent's
     sys.argv = [module, *argv[3:]]

@@ -114,7 +114,6 @@ class AttitudeController:
             + [2 * g.yaw_damping * g.yaw_natural_frequency_rad_s]
         )
 
-
     def torque(self, R: np.ndarray, rate: np.ndarray, R_des: np.ndarray) -> np.ndarray:
         """Torque (N m, body) driving R toward R_des; rate in rad/s body."""
         return _attitude_torque(R, rate, R_des, self.inertia, self.k_R, self.k_w)
