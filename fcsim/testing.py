@@ -17,6 +17,8 @@ As a pytest plugin (the fixture `fcsim_sitl` starts one instance per test, locks
 Or directly: `with start_sitl(speed="2") as sitl: ...`. Each instance gets a free instance number (every zenoh and
 MAVLink port it would use is free), its own parameter file in a temporary directory, and a GCS target port of its
 own, so tests never see each other's vehicles and never touch a QGroundControl listening on 14550.
+Each `fcsim sitl` is forked by this process's fork server (fcsim.sitl.forkserver, started with the first instance:
+the imports and warm-ups done once, not per instance; FCSIM_TEST_FORK_SERVER=0 execs each instead).
 The instance number is taken from FCSIM_TEST_INSTANCE_BASE (default 11) upwards, and stays below 40: PX4's port
 scheme repeats itself after 40 instances (the API port 14540 + N is instance N - 40's local port 14580 + N - 40,
 and instance 10's API port is the GCS port 14550), so numbers within 11..39 never meet each other's ports.
@@ -29,6 +31,7 @@ from firmware_py.numerics import pin_blas_kernels
 
 pin_blas_kernels()  # a test's flights are then the same on every machine
 
+import atexit
 import contextlib
 import fcntl
 import os
@@ -39,11 +42,13 @@ import sys
 import tempfile
 import threading
 import time
+import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO
 
+from fcsim.sitl.forkserver import ForkServer, ServedProcess, ServerError
 from firmware_py.forking import PARENT_PID_ENV, command_line
 from firmware_py.mavlink.ports import API_LOCAL_BASE, API_REMOTE_BASE, GCS_LOCAL_BASE
 from firmware_py.transport import zenoh_port
@@ -118,10 +123,51 @@ def free_udp_port() -> int:
         return s.getsockname()[1]
 
 
+FORK_SERVER_ENV = "FCSIM_TEST_FORK_SERVER"  # "0": each instance's `fcsim sitl` a new interpreter
+_fork_server: ForkServer | None = None  # this process's, started with its first instance
+_fork_server_failed = False  # it could not be started: the instances are exec'd (said once, as a warning)
+
+
+def fork_server(env: dict[str, str] | None = None) -> ForkServer | None:
+    """This process's fork server (fcsim.sitl.forkserver), started the first time, if it may fork a process with
+    environment `env` (default this process's; the one the server started with, but for the current test's name);
+    None: exec one instead (also with FCSIM_TEST_FORK_SERVER=0)."""
+    global _fork_server, _fork_server_failed
+    env = dict(os.environ) if env is None else env
+    if os.environ.get(FORK_SERVER_ENV, "1") == "0":
+        return None
+    with _lock:
+        if _fork_server_failed:
+            return None
+        if _fork_server is None or not _fork_server.alive:
+            try:
+                _fork_server = ForkServer()
+            except (OSError, ServerError) as exc:
+                warnings.warn(f"fcsim.testing: no fork server ({exc}); each instance starts a new interpreter",
+                              stacklevel=3)
+                _fork_server_failed = True
+                return None
+            atexit.register(_fork_server.close)
+        return _fork_server if _fork_server.matches(env) else None
+
+
+def _start_sitl_process(args: tuple[str, ...], out: IO[bytes]) -> subprocess.Popen | ServedProcess:
+    """`python -m fcsim.cli sitl *args`, stdout and stderr to `out`: forked by this process's fork server (the
+    imports and warm-ups done once for all instances), else exec'd; either way it dies with this process."""
+    env = {**os.environ, PARENT_PID_ENV: str(os.getpid())}
+    server = fork_server(env)
+    if server is not None:
+        with contextlib.suppress(ServerError):  # gone since: exec'd instead
+            return server.start("fcsim.cli", ["sitl", *args], stdout=out, stderr=out, env=env)
+    # It dies with this process (`fcsim sitl` asks Linux itself: no preexec_fn beside this one's threads).
+    return subprocess.Popen([sys.executable, "-m", "fcsim.cli", "sitl", *args], stdout=out,
+                            stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env)
+
+
 @dataclass
 class RunningSitl:
     instance: int
-    process: subprocess.Popen
+    process: subprocess.Popen | ServedProcess
     params_path: Path
     gcs_port: int
     log_path: Path
@@ -183,10 +229,7 @@ def start_sitl(*, speed: str = "1", controller: str = "lqi", vehicle: str = "mue
         args = ("--instance", str(n), "--speed", speed, "--controller", controller, "--vehicle", vehicle,
                 "--seed", str(seed), "--params", str(params), "--gcs-target", f"127.0.0.1:{gcs_port}", *extra)
         with open(log_path, "wb") as out:
-            # It dies with this process (`fcsim sitl` asks Linux itself: no preexec_fn beside this one's threads).
-            proc = subprocess.Popen([sys.executable, "-m", "fcsim.cli", "sitl", *args], stdout=out,
-                                    stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                    env={**os.environ, PARENT_PID_ENV: str(os.getpid())})
+            proc = _start_sitl_process(args, out)
         sitl = RunningSitl(n, proc, params, gcs_port, log_path, args)
         try:
             _wait_ready(sitl, ready_timeout)

@@ -52,6 +52,8 @@ def die_with_parent(signum: int = signal.SIGTERM) -> None:
 
 def preload(modules: Iterable[str]) -> None:
     """Import `modules` here, once, so that `start` can fork processes that run them."""
+    with contextlib.suppress(ImportError):
+        import setproctitle  # noqa: F401  (set up here, where the process's environment is still its own)
     for module in modules:
         importlib.import_module(module)
         _PRELOADED.add(module)
@@ -88,13 +90,35 @@ def command_line(pid: int | str) -> list[str]:
         return f.read().replace(b"\0", b" ").decode(errors="replace").split()
 
 
-class ForkedProcess:
-    """A forked child, with the part of subprocess.Popen's interface the launchers use."""
+class ChildProcess:
+    """A process started by other means than subprocess.Popen, with the part of Popen's interface the launchers and
+    tests use: `poll` and `wait` are the subclass's, signals go by pid while it runs."""
 
     def __init__(self, pid: int, args: list[str]) -> None:
         self.pid = pid
         self.args = args
         self.returncode: int | None = None  # as Popen: the exit status, or -N when killed by signal N
+
+    def poll(self) -> int | None:
+        raise NotImplementedError
+
+    def wait(self, timeout: float | None = None) -> int:
+        raise NotImplementedError
+
+    def send_signal(self, signum: int) -> None:
+        if self.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(self.pid, signum)
+
+    def terminate(self) -> None:
+        self.send_signal(signal.SIGTERM)
+
+    def kill(self) -> None:
+        self.send_signal(signal.SIGKILL)
+
+
+class ForkedProcess(ChildProcess):
+    """A child this process forked."""
 
     def poll(self) -> int | None:
         if self.returncode is None:
@@ -118,30 +142,24 @@ class ForkedProcess:
             delay = min(2 * delay, 0.02)
         return self.returncode
 
-    def send_signal(self, signum: int) -> None:
-        if self.poll() is None:
-            with contextlib.suppress(ProcessLookupError):
-                os.kill(self.pid, signum)
 
-    def terminate(self) -> None:
-        self.send_signal(signal.SIGTERM)
-
-    def kill(self) -> None:
-        self.send_signal(signal.SIGKILL)
-
-
-def start(module: str, args: list[str], *, stderr: IO | int | None = None, pass_fds: tuple[int, ...] = (),
-          dies_with_parent: bool = False) -> subprocess.Popen | ForkedProcess:
-    """`python -m module *args`, with standard input /dev/null and standard error `stderr` (None: this one's),
-    descriptors `pass_fds` kept open; `dies_with_parent`: it gets SIGTERM when this process dies, and exits at once
-    if this one died before it could ask (an exec'd process asks in its main(), `die_with_named_parent`). A fork of
-    this process where `module` is preloaded and this process has one thread, else a new interpreter."""
-    if module not in _PRELOADED or stderr in (subprocess.PIPE, subprocess.STDOUT) or not single_threaded():
+def start(module: str, args: list[str], *, stdout: IO | int | None = None, stderr: IO | int | None = None,
+          pass_fds: tuple[int, ...] = (), dies_with_parent: bool = False, env: dict[str, str] | None = None,
+          cwd: str | None = None) -> subprocess.Popen | ForkedProcess:
+    """`python -m module *args`, with standard input /dev/null, standard output `stdout` and standard error
+    `stderr` (None: this one's; a file, a descriptor or subprocess.DEVNULL), descriptors `pass_fds` kept open, the
+    environment `env` (None: this one's) and working directory `cwd` (None: this one's); `dies_with_parent`: it
+    gets SIGTERM when this process dies, and exits at once if this one died before it could ask (an exec'd process
+    asks in its main(), `die_with_named_parent`). A fork of this process where `module` is preloaded and this
+    process has one thread, else a new interpreter."""
+    pipes = (subprocess.PIPE, subprocess.STDOUT)
+    if module not in _PRELOADED or stdout in pipes or stderr in pipes or not single_threaded():
         # No preexec_fn: Python code between fork and exec is unsafe where other threads run (a gRPC client's
         # in a pytest worker aborted such a child: "epoll_wait error: Bad file descriptor").
-        env = {**os.environ, PARENT_PID_ENV: str(os.getpid())} if dies_with_parent else None
-        return subprocess.Popen([sys.executable, "-m", module, *args], stdin=subprocess.DEVNULL, stderr=stderr,
-                                pass_fds=pass_fds, env=env)
+        if dies_with_parent:
+            env = {**(os.environ if env is None else env), PARENT_PID_ENV: str(os.getpid())}
+        return subprocess.Popen([sys.executable, "-m", module, *args], stdin=subprocess.DEVNULL, stdout=stdout,
+                                stderr=stderr, pass_fds=pass_fds, env=env, cwd=cwd)
     argv = [sys.executable, "-m", module, *args]
     parent = os.getpid()
     _flush_stdio()  # nothing buffered here is written twice
@@ -155,7 +173,7 @@ def start(module: str, args: list[str], *, stderr: IO | int | None = None, pass_
     code = 1
     try:
         try:
-            _become(module, argv, stderr, pass_fds)
+            _become(module, argv, (stdout, stderr), pass_fds, env, cwd)
             if dies_with_parent:
                 _die_with(parent)
         except BaseException:  # said, and no main
@@ -173,15 +191,19 @@ def _flush_stdio() -> None:
             stream.flush()
 
 
-def _become(module: str, argv: list[str], stderr: IO | int | None, pass_fds: tuple[int, ...]) -> None:
-    """In the forked child: the state an exec'd `python -m module` would start in."""
+def _become(module: str, argv: list[str], outputs: tuple[IO | int | None, IO | int | None],
+            pass_fds: tuple[int, ...], env: dict[str, str] | None, cwd: str | None) -> None:
+    """In the forked child: the state an exec'd `python -m module` would start in; outputs: (stdout, stderr)."""
     _redirect(0, os.devnull, os.O_RDONLY)
-    if stderr == subprocess.DEVNULL:
-        _redirect(2, os.devnull, os.O_WRONLY)
-    elif stderr is not None:
-        fd = stderr.fileno() if hasattr(stderr, "fileno") else stderr
-        if fd != 2:
-            os.dup2(fd, 2)
+    for target, output in enumerate(outputs, start=1):
+        if output == subprocess.DEVNULL:
+            _redirect(target, os.devnull, os.O_WRONLY)
+        elif output is not None:
+            fd = output.fileno() if hasattr(output, "fileno") else output
+            if fd != target:
+                os.dup2(fd, target)
+    if cwd is not None:
+        os.chdir(cwd)
     keep = sorted({0, 1, 2, *pass_fds})
     for low, high in zip(keep, [*keep[1:], os.sysconf("SC_OPEN_MAX")], strict=True):
         os.closerange(low + 1, high)
@@ -196,6 +218,9 @@ def _become(module: str, argv: list[str], stderr: IO | int | None, pass_fds: tup
         import setproctitle
 
         setproctitle.setproctitle(shlex.join(argv))
+    if env is not None:  # after the title: setproctitle finds its room where the original environment is
+        os.environ.clear()
+        os.environ.update(env)
 
 
 def _redirect(fd: int, path: str, flags: int) -> None:

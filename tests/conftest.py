@@ -31,7 +31,7 @@ import numpy as np
 import pytest
 
 from fcsim.sitl.launcher import Instance, InstanceConfig
-from firmware_py import wire
+from firmware_py import forking, wire
 from firmware_py.forking import command_line
 from firmware_py.frames import ActuatorFrame, SensorFrame
 from firmware_py.motor_faults import MotorFailure, RotorFault
@@ -180,11 +180,21 @@ def wait_exchanging(instance: int, timeout: float = STARTUP_S) -> None:
                 got += 1
 
 
+def process_starter() -> Callable[..., object]:
+    """What starts an instance's processes in a test: this worker's fork server's `start` (fcsim.testing: imported
+    and warmed up once, not per process), else firmware_py.forking.start."""
+    from fcsim.testing import fork_server  # here: pytest rewrites the plugin's asserts when it loads it
+
+    server = fork_server()
+    return server.start if server is not None else forking.start
+
+
 @contextmanager
 def service(instance: int, errlog: Path, tmp: Path, speed: str = "1", mode: str = "lockstep"):
     """An Instance in service mode (no scenario: on the ground until stopped), its stderr to errlog."""
     with open(errlog, "wb") as err:
-        inst = Instance(InstanceConfig(instance, mode=mode, speed=speed, scenario=None), tmp, stderr=err)
+        inst = Instance(InstanceConfig(instance, mode=mode, speed=speed, scenario=None), tmp, stderr=err,
+                        start=process_starter())
         try:
             inst.start()
             wait_for(lambda: children_up(errlog), STARTUP_S, what=f"both processes of instance {instance}")

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import process_starter
 
 from fcsim.physics import dynamics as dyn
 from fcsim.physics.simulator import Simulator
@@ -125,7 +126,7 @@ def test_fcsim_sitl_flies_the_plant_it_is_given(tmp_path: Path) -> None:
     from fcsim.testing import free_instance
 
     heavy = load_airframe("mueller2014").with_changes(mass_kg=0.6)
-    result = run_in_processes("hover-loss-4", instance=free_instance(), plant=heavy)
+    result = run_in_processes("hover-loss-4", instance=free_instance(), plant=heavy, start=process_starter())
     log: FlightLog = result.log
     before = np.nonzero((log["t"] >= 0.5) & (log["t"] <= 0.998))[0]  # before the failure at 1 s
     thrust = float(log.columns("F1", "F2", "F3", "F4")[before].sum(axis=1).mean())

@@ -34,6 +34,7 @@ from conftest import (
     launch_sitl,
     physics_sim_time,
     probe,
+    process_starter,
     sensor_frame,
     service,
     text,
@@ -63,7 +64,7 @@ def test_lockstep_processes_match_in_process_runner(instances, flights, scenario
     ref = flights(scenario, controller, seed=seed)
     started = time.perf_counter()
     run = run_in_processes(scenario, controller=controller, seed=seed, instance=instance, speed="max",
-                           stderr=subprocess.DEVNULL)
+                           stderr=subprocess.DEVNULL, start=process_starter())
     wall = time.perf_counter() - started
     print(f"\n{scenario} seed {seed}: {wall:.1f} s wall through the processes ({run.wall_time_s:.1f} s loop), "
           f"{ref.wall_time_s:.1f} s in-process; round trip {run.log.metadata['round_trip_ms']}")
@@ -91,7 +92,8 @@ def test_three_instances_at_once_match_a_solo_run(instances):
 
     def fly(n: int) -> None:
         try:
-            results[n] = run_in_processes(scenario, instance=n, speed="max", stderr=subprocess.DEVNULL)
+            results[n] = run_in_processes(scenario, instance=n, speed="max", stderr=subprocess.DEVNULL,
+                                          start=process_starter())
         except Exception as exc:  # reported below, in the test's thread
             results[n] = exc
 

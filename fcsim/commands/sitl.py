@@ -106,6 +106,7 @@ def run(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGTERM, _interrupt)
     try:
         with terminal_foreground():  # under `make sitl`, a Ctrl-C stops the service and make exits 0 with it
+            _check_options(args)  # before the heavy imports: a mistyped option costs a tenth of a second
             _import_quietly()
             return _serve(args)
     except KeyboardInterrupt:
@@ -128,18 +129,26 @@ def _import_quietly() -> None:
         import fcsim.sitl.launcher  # noqa: F401
 
 
-def _serve(args: argparse.Namespace) -> int:
-    from fcsim.sitl.launcher import Instance, InstanceConfig, LaunchError
+def _check_options(args: argparse.Namespace) -> None:
+    """The options that need no airframe, scenario or numpy, as one line each (CommandError)."""
     from fcsim.sitl.pacing import parse_speed
 
-    if args.realtime is None:
-        args.realtime = env_flag("realtime")
     if args.instance < 0 or args.instance > 500:
         raise CommandError("--instance must be within 0..500")
     try:
         parse_speed(args.speed)
     except ValueError as exc:
         raise CommandError(str(exc)) from None
+    if not 0 <= args.seed < 2**32:
+        raise CommandError(f"--seed {args.seed}: expected a whole number within 0..{2**32 - 1}")
+    _check_mavlink_options(args)
+
+
+def _serve(args: argparse.Namespace) -> int:
+    from fcsim.sitl.launcher import Instance, InstanceConfig, LaunchError
+
+    if args.realtime is None:
+        args.realtime = env_flag("realtime")
     check_vehicle(args.vehicle)
     if args.plant is not None:
         check_vehicle(args.plant)
@@ -149,9 +158,6 @@ def _serve(args: argparse.Namespace) -> int:
 
         if args.scenario not in SCENARIOS:
             raise CommandError(f"unknown scenario {args.scenario!r}; available: {', '.join(SCENARIOS)}")
-    if not 0 <= args.seed < 2**32:
-        raise CommandError(f"--seed {args.seed}: expected a whole number within 0..{2**32 - 1}")
-    _check_mavlink_options(args)
     options = fc_options(args)
     config = InstanceConfig(args.instance, args.vehicle, args.controller, args.seed,
                             "realtime" if args.realtime else "lockstep", args.speed, args.scenario, plant=args.plant,

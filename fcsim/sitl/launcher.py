@@ -14,6 +14,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -84,7 +85,7 @@ class InstanceConfig:
 _WARMED: set[tuple[str, str, str]] = set()  # (vehicle, plant, controller) warmed up in this launcher process
 
 
-def _warm_up_processes(config: InstanceConfig) -> None:
+def warm_up_processes(config: InstanceConfig) -> None:
     """In a launcher with one thread (`fcsim sitl`, `fcsim scenario --processes`, a campaign's pool worker): import
     the instance's process modules here and run their warm-ups (numba's registries and compiled code loaded, the
     controllers designed), once per vehicle, plant and controller, so that the processes forked from here
@@ -110,16 +111,24 @@ def _warm_up_processes(config: InstanceConfig) -> None:
         _WARMED.add(key)
 
 
+ProcessStarter = Callable[..., "subprocess.Popen | forking.ChildProcess"]  # forking.start's signature
+
+
 class Instance:
-    """The two processes of one SITL instance."""
+    """The two processes of one SITL instance.
+
+    start: what starts a process, with firmware_py.forking.start's signature and a Popen-like result (default that
+    function: a fork of this launcher, or a new interpreter); a test passes its fork server's `start`
+    (fcsim.sitl.forkserver), and the warm-up here is then the server's."""
 
     def __init__(self, config: InstanceConfig, workdir: Path, log_out: Path | None = None,
-                 stderr=None) -> None:
+                 stderr=None, start: ProcessStarter = forking.start) -> None:
         self.config = config
         self.workdir = workdir
         self.log_out = log_out
         self.stderr = stderr
-        self.procs: dict[str, subprocess.Popen | forking.ForkedProcess] = {}
+        self._start_process = start
+        self.procs: dict[str, subprocess.Popen | forking.ChildProcess] = {}  # role -> its process
         self.credentials: Path | None = None  # the instance's zenoh credentials
         self._made_credentials = False
 
@@ -143,7 +152,8 @@ class Instance:
                 check_port_free(zenoh_port(c.instance, role))
             except PortInUse as exc:
                 raise LaunchError(f"instance {c.instance}: {exc}") from exc
-        _warm_up_processes(c)
+        if self._start_process is forking.start:
+            warm_up_processes(c)
         self.credentials = self._make_credentials()
         common = ["--instance", str(c.instance), "--vehicle", c.vehicle, "--controller", c.controller,
                   "--mode", c.mode, "--zenoh-credentials", str(self.credentials)]
@@ -178,10 +188,10 @@ class Instance:
         # Ctrl-C from landing in a child between fork and exec. A Ctrl-C meanwhile is delivered right after.
         old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
         try:
-            self.procs["flight controller"] = forking.start(FC_MODULE, fc_args, stderr=self.stderr,
-                                                            dies_with_parent=True)
-            self.procs["physics"] = forking.start(PHYSICS_MODULE, phys_args, stderr=self.stderr,
-                                                  dies_with_parent=True)
+            self.procs["flight controller"] = self._start_process(FC_MODULE, fc_args, stderr=self.stderr,
+                                                                  dies_with_parent=True)
+            self.procs["physics"] = self._start_process(PHYSICS_MODULE, phys_args, stderr=self.stderr,
+                                                        dies_with_parent=True)
             if cpu is not None:
                 for proc in self.procs.values():
                     with contextlib.suppress(OSError):  # the process may already have exited
@@ -259,9 +269,10 @@ class Instance:
 
 def run_in_processes(scenario: str | Scenario, *, controller: str = "lqi", vehicle: str = "mueller2014",
                      seed: int = 0, instance: int = 0, speed: str = "max", stderr=None, mavlink: bool = False,
-                     plant: Airframe | None = None):
+                     plant: Airframe | None = None, start: ProcessStarter = forking.start):
     """Fly a scenario (a name or a Scenario) through the two SITL processes in lockstep; returns a
-    fcsim.runner.RunResult. plant: the vehicle the physics flies, if not `vehicle` (the flight controller's)."""
+    fcsim.runner.RunResult. plant: the vehicle the physics flies, if not `vehicle` (the flight controller's);
+    start: what starts the processes (Instance)."""
     from fcsim.flightlog import FlightLog
     from fcsim.physics.simulator import Touchdown
     from fcsim.runner import RunOutcome, RunResult
@@ -276,7 +287,7 @@ def run_in_processes(scenario: str | Scenario, *, controller: str = "lqi", vehic
         config = InstanceConfig(instance, vehicle, controller, seed, "lockstep", speed, scenario,
                                 plant=str(plant_file) if plant_file else None,
                                 fc_args=() if mavlink else ("--no-mavlink",))
-        inst = Instance(config, Path(tmp), log_out=log_path, stderr=stderr)
+        inst = Instance(config, Path(tmp), log_out=log_path, stderr=stderr, start=start)
         started = time.perf_counter()
         try:
             inst.start()
