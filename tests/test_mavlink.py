@@ -22,7 +22,7 @@ M.mavlink_map.setdefault(EscStatus.id, EscStatus)  # pymavlink 2.4.50 predates E
 
 
 def test_failure_injection_flight_and_telemetry_evidence():
-    with start_sitl() as sitl, connect(sitl.pymavlink_url, sysid=sitl.sysid) as v:
+    with start_sitl(speed="2") as sitl, connect(sitl.pymavlink_url, sysid=sitl.sysid) as v:
         v.arm()
         v.takeoff(2.0)
         v.wait_height(2.0, 0.1, 30)
