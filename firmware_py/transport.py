@@ -198,8 +198,10 @@ class Inbox:
 # lockstep 6.6-7.1x -> 7.8-8.3x real time on the 2-core virtual machine of 2026-12-18). While it spins it yields
 # the core to any other thread at every turn.
 SPIN_S = 0.0005
-# A get() asleep in zenoh's channel is woken this often (s) to look at its timeout and let signal handlers run.
+# A get() asleep in zenoh's channel is woken within this long (s) after its timeout is up, and at least every
+# SIGNAL_WAKE_S without one, to let signal handlers run.
 WAKE_S = 0.005
+SIGNAL_WAKE_S = 0.1
 FRAME_RING = 8  # frames a FrameInbox keeps unread (16 ms of real-time frames); a newer one pushes the oldest out,
 # and a flood of large payloads holds at most this many (10,000 fuzzed frames on the sensor key, a tenth of them
 # 70-200 kB: the flight controller +6.6 MB with 8, +10 MB with 16)
@@ -215,22 +217,24 @@ class FrameInbox:
     frame a few tens of microseconds later costs nothing and spinning costs a tenth of a core or more, measured:
     the physics of an idle instance at speed 1, 0.26 cores): a loop whose frames come later sleeps at once. A
     sleeping get() is woken every WAKE_S by a DELETE on the key that a helper thread publishes to this session
-    only; DELETE samples are never frames. In real time the loop takes what arrived with `drain`; the ring keeps
-    the newest FRAME_RING frames.
+    only; DELETE samples are never frames. The helper sleeps until the sleeping get()'s timeout is up (or
+    SIGNAL_WAKE_S), not at a fixed cadence: a paced loop's get() sleeps about a tick each time and seldom times out,
+    so the helper wakes every timeout or so (40-50 times a second in a lockstep instance) instead of 200 times. In
+    real time the loop takes what arrived with `drain`; the ring keeps the newest FRAME_RING frames.
     """
 
     def __init__(self, session: zenoh.Session, key_expr: str, spin: bool = True) -> None:
         self._sub = session.declare_subscriber(key_expr, zenoh.handlers.RingChannel(FRAME_RING))
         self._may_spin = spin
         self._wake = session.declare_publisher(key_expr, allowed_destination=zenoh.Locality.SESSION_LOCAL)
-        self._asleep_since: float | None = None  # time.monotonic() when get() went to sleep in the channel
+        self._wake_at: float | None = None  # time.monotonic() by which a get() asleep in the channel must wake
         self._waker: threading.Thread | None = None
         self._spin = spin  # the last frame came within SPIN_S: spin for the next one (else sleep at once)
         self.oversize = 0  # payloads larger than any frame, dropped unread
         self._closed = False
 
     def get(self, timeout: float | None) -> bytes | None:
-        """The next frame's payload, or None after timeout seconds (to within 2 WAKE_S)."""
+        """The next frame's payload, or None after timeout seconds (to within WAKE_S)."""
         start = time.monotonic()
         spin_until = start + SPIN_S if self._spin else start
         while True:
@@ -240,11 +244,11 @@ class FrameInbox:
                 sample = self._sub.try_recv()
             if sample is None:
                 self._start_waker()
-                self._asleep_since = time.monotonic()
+                self._wake_at = (start + timeout) if timeout is not None else time.monotonic() + SIGNAL_WAKE_S
                 try:
                     sample = self._sub.recv()
                 finally:
-                    self._asleep_since = None
+                    self._wake_at = None
             if sample.kind != _DELETE and self._fits(sample):
                 self._spin = self._may_spin and time.monotonic() - start < SPIN_S
                 return sample.payload.to_bytes()
@@ -282,13 +286,16 @@ class FrameInbox:
 
     def _wake_sleeper(self) -> None:
         while not self._closed:
-            time.sleep(WAKE_S)
-            since = self._asleep_since
-            if since is not None and time.monotonic() - since >= WAKE_S:
-                try:
-                    self._wake.delete()
-                except zenoh.ZError:  # the session was closed
-                    return
+            wake_at = self._wake_at
+            now = time.monotonic()
+            if wake_at is None or wake_at > now:  # nobody asleep (look again soon), or not yet due
+                time.sleep(WAKE_S if wake_at is None else max(WAKE_S, wake_at - now))
+                continue
+            try:
+                self._wake.delete()
+            except zenoh.ZError:  # the session was closed
+                return
+            time.sleep(WAKE_S)  # the sleeper looks at its timeout meanwhile
 
 
 def publisher(session: zenoh.Session, key_expr: str) -> Callable[[bytes], None]:

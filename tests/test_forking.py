@@ -142,8 +142,10 @@ def test_a_process_started_to_die_with_its_parent_does_when_it_is_killed(tmp_pat
     launcher = subprocess.Popen([sys.executable, "-c", ORPHANING, how], env=env, stdin=subprocess.PIPE,
                                 stdout=subprocess.PIPE, text=True)
     try:
-        kind, pid = launcher.stdout.readline().split()
-        probe = json.loads(launcher.stdout.readline())  # the probe's report: it runs
+        # The launcher's line and the probe's report (it runs), in either order: both write to the one pipe.
+        lines = sorted([launcher.stdout.readline(), launcher.stdout.readline()], key=lambda line: line.startswith("{"))
+        kind, pid = lines[0].split()
+        probe = json.loads(lines[1])
         assert kind == ("ForkedProcess" if how == "fork" else "Popen") and probe["pid"] == int(pid)
         assert probe["parent_pid_env"] is None  # taken out of its environment (or never set, forked)
         launcher.stdin.write("go\n")

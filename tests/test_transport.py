@@ -95,6 +95,27 @@ def test_get_times_out_and_the_waking_deletes_stay_in_the_session(linked):
     assert inbox.drain() == [], "a waking DELETE was taken for a frame"
 
 
+def test_a_sleeping_get_is_woken_when_its_timeout_is_up_not_at_a_fixed_cadence(linked):
+    """The waking helper sleeps until the sleeper's timeout is up: one DELETE for a get(timeout=0.5) with no frame
+    (at a 5 ms cadence it sent about 100). Each would wake the sleeping loop, and in a paced lockstep instance
+    the helper of each process woke 200 times a second."""
+    _sender, receiver, n = linked
+    topic = key(n, "actuators")
+    inbox = FrameInbox(receiver, topic)
+    deletes = []
+    # The waking DELETEs stay in the receiver's session, where a second subscriber sees them.
+    counter = receiver.declare_subscriber(topic, lambda sample: deletes.append(sample.kind))
+    inbox.get(timeout=0.05)  # the helper is started
+    time.sleep(0.1)
+    deletes.clear()
+    began = time.monotonic()
+    assert inbox.get(timeout=0.5) is None
+    assert time.monotonic() - began >= 0.5
+    time.sleep(0.05)
+    counter.undeclare()
+    assert 1 <= len(deletes) <= 3, len(deletes)
+
+
 def test_an_empty_payload_from_a_peer_is_a_frame_for_the_gate_to_reject(linked):
     """Only this session's own DELETEs wake; a peer's empty put reaches the loop, whose frame gate logs it."""
     put, inbox = _routed(linked, key(linked[2], "sensors"))

@@ -164,7 +164,7 @@ class ForkServer:
     env: the environment the server starts with (default this process's); the modules it imported were imported
     under it, so a process that needs another (`matches`) is better exec'd by its caller."""
 
-    def __init__(self, env: dict[str, str] | None = None, ready_timeout: float = 120.0) -> None:
+    def __init__(self, env: dict[str, str] | None = None, ready_timeout: float = 300.0) -> None:
         self.env = dict(os.environ if env is None else env)
         ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
         self._sock = ours
