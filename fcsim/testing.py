@@ -38,7 +38,6 @@ import os
 import signal
 import socket
 import subprocess
-import sys
 import tempfile
 import threading
 import time
@@ -46,12 +45,16 @@ import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO
+from typing import IO, TYPE_CHECKING
 
-from fcsim.sitl.forkserver import ForkServer, ServedProcess, ServerError
-from firmware_py.forking import PARENT_PID_ENV, command_line
+from fcsim.sitl.forkserver import ForkServer, ServerError
+from firmware_py import forking
+from firmware_py.forking import ChildProcess, command_line
 from firmware_py.mavlink.ports import API_LOCAL_BASE, API_REMOTE_BASE, GCS_LOCAL_BASE
 from firmware_py.transport import zenoh_port
+
+if TYPE_CHECKING:
+    from fcsim.sitl.launcher import ProcessStarter
 
 _claimed: dict[int, IO[str]] = {}  # instance number -> its claim file, locked while the number is handed out
 _lock = threading.Lock()
@@ -151,23 +154,27 @@ def fork_server(env: dict[str, str] | None = None) -> ForkServer | None:
         return _fork_server if _fork_server.matches(env) else None
 
 
-def _start_sitl_process(args: tuple[str, ...], out: IO[bytes]) -> subprocess.Popen | ServedProcess:
-    """`python -m fcsim.cli sitl *args`, stdout and stderr to `out`: forked by this process's fork server (the
-    imports and warm-ups done once for all instances), else exec'd; either way it dies with this process."""
-    env = {**os.environ, PARENT_PID_ENV: str(os.getpid())}
-    server = fork_server(env)
-    if server is not None:
-        with contextlib.suppress(ServerError):  # gone since: exec'd instead
-            return server.start("fcsim.cli", ["sitl", *args], stdout=out, stderr=out, env=env)
-    # It dies with this process (`fcsim sitl` asks Linux itself: no preexec_fn beside this one's threads).
-    return subprocess.Popen([sys.executable, "-m", "fcsim.cli", "sitl", *args], stdout=out,
-                            stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env)
+def process_starter() -> ProcessStarter:
+    """What starts a process of a test's instance (firmware_py.forking.start's signature): this process's fork
+    server's `start` (the imports and warm-ups done once for all instances), else forking.start itself (here, a
+    new interpreter that asks Linux to die with this process: no preexec_fn beside this one's threads)."""
+    server = fork_server()
+    return server.start if server is not None else forking.start
+
+
+def _start_sitl_process(args: tuple[str, ...], out: IO[bytes]) -> subprocess.Popen | ChildProcess:
+    """`python -m fcsim.cli sitl *args`, stdout and stderr to `out`, dying with this process."""
+    command = ("fcsim.cli", ["sitl", *args])
+    try:
+        return process_starter()(*command, stdout=out, stderr=out, dies_with_parent=True)
+    except ServerError:  # the server is gone since: a new interpreter instead
+        return forking.start(*command, stdout=out, stderr=out, dies_with_parent=True)
 
 
 @dataclass
 class RunningSitl:
     instance: int
-    process: subprocess.Popen | ServedProcess
+    process: subprocess.Popen | ChildProcess
     params_path: Path
     gcs_port: int
     log_path: Path

@@ -216,8 +216,8 @@ class FrameInbox:
     come within SPIN_S (lockstep faster than real time), and never with spin=False (a paced lockstep, where a
     frame a few tens of microseconds later costs nothing and spinning costs a tenth of a core or more, measured:
     the physics of an idle instance at speed 1, 0.26 cores): a loop whose frames come later sleeps at once. A
-    sleeping get() is woken every WAKE_S by a DELETE on the key that a helper thread publishes to this session
-    only; DELETE samples are never frames. The helper sleeps until the sleeping get()'s timeout is up (or
+    sleeping get() is woken by a DELETE on the key that a helper thread publishes to this session only; DELETE
+    samples are never frames. The helper sleeps until the sleeping get()'s timeout is up (or
     SIGNAL_WAKE_S), not at a fixed cadence: a paced loop's get() sleeps about a tick each time and seldom times out,
     so the helper wakes every timeout or so (40-50 times a second in a lockstep instance) instead of 200 times. In
     real time the loop takes what arrived with `drain`; the ring keeps the newest FRAME_RING frames.

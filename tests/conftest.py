@@ -30,8 +30,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pytest
 
-from fcsim.sitl.launcher import Instance, InstanceConfig
-from firmware_py import forking, wire
+from fcsim.sitl.launcher import Instance, InstanceConfig, ProcessStarter
+from firmware_py import wire
 from firmware_py.forking import command_line
 from firmware_py.frames import ActuatorFrame, SensorFrame
 from firmware_py.motor_faults import MotorFailure, RotorFault
@@ -180,13 +180,12 @@ def wait_exchanging(instance: int, timeout: float = STARTUP_S) -> None:
                 got += 1
 
 
-def process_starter() -> Callable[..., object]:
-    """What starts an instance's processes in a test: this worker's fork server's `start` (fcsim.testing: imported
-    and warmed up once, not per process), else firmware_py.forking.start."""
-    from fcsim.testing import fork_server  # here: pytest rewrites the plugin's asserts when it loads it
+def process_starter() -> ProcessStarter:
+    """What starts an instance's processes in a test: fcsim.testing.process_starter (this worker's fork server,
+    imported and warmed up once, not per process)."""
+    from fcsim.testing import process_starter as starter  # here: pytest rewrites the plugin's asserts when it loads it
 
-    server = fork_server()
-    return server.start if server is not None else forking.start
+    return starter()
 
 
 @contextmanager

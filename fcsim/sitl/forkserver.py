@@ -38,6 +38,7 @@ import threading
 import time
 from typing import IO, Any
 
+from firmware_py import forking
 from firmware_py.forking import PARENT_PID_ENV, ChildProcess, die_with_named_parent
 
 MAX_MESSAGE = 1 << 20  # bytes: a request carries an environment
@@ -66,8 +67,6 @@ def _ignore(_signum: int, _frame: object) -> None:
 def _warm_up() -> None:
     """What `fcsim sitl` would import and warm up, done once here for the default instance (mueller2014, LQI);
     a served launcher warms up another vehicle or controller itself, as ever."""
-    from firmware_py import forking
-
     forking.preload(SERVED_MODULES)  # fcsim.cli first: its environment defaults before numpy (OPENBLAS_NUM_THREADS)
     from fcsim.sitl.launcher import InstanceConfig, warm_up_processes
 
@@ -77,18 +76,16 @@ def _warm_up() -> None:
 def serve(sock: socket.socket) -> int:
     """Answer requests and report exits until the client closes `sock`. One thread throughout, so that a fork is
     safe: a served process's exit is seen on its pidfd."""
-    from firmware_py import forking
-
     poller = select.poll()
     poller.register(sock, select.POLLIN)
-    running: dict[int, tuple[int, forking.ForkedProcess | subprocess.Popen]] = {}  # pidfd -> (pid, process)
+    running: dict[int, forking.ForkedProcess | subprocess.Popen] = {}  # pidfd -> its process
     while True:
         for fd, _events in poller.poll():
             if fd != sock.fileno():
-                pid, proc = running.pop(fd)
+                proc = running.pop(fd)
                 poller.unregister(fd)
                 os.close(fd)
-                _send(sock, {"exited": pid, "code": proc.wait()})
+                _send(sock, {"exited": proc.pid, "code": proc.wait()})
                 continue
             try:
                 data, fds, _flags, _addr = socket.recv_fds(sock, MAX_MESSAGE, 2)
@@ -105,15 +102,13 @@ def serve(sock: socket.socket) -> int:
                 for received in fds:
                     os.close(received)
             pidfd = os.pidfd_open(proc.pid)
-            running[pidfd] = (proc.pid, proc)
+            running[pidfd] = proc
             poller.register(pidfd, select.POLLIN)
             _send(sock, {"pid": proc.pid})
 
 
 def _start(request: dict[str, Any], fds: list[int]):
     """Fork the requested process (firmware_py.forking.start), dying with this server."""
-    from firmware_py import forking
-
     received = iter(fds)
     outputs = [next(received) if sent else None for sent in request["outputs"]]
     env = {k: v for k, v in request["env"].items() if k != PARENT_PID_ENV}  # it dies with this server, not the client
