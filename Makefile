@@ -31,7 +31,7 @@ paper: $(STAMP)
 # not share the cores with another test's flights; they skip themselves, loudly, when the host steals CPU.
 test: $(STAMP)
 	$(BIN)/ruff check .
-	$(BIN)/python -m pytest -n 2 --dist loadfile --no-loadscope-reorder -m "not realtime"
+	$(BIN)/python -m pytest -n 2 --dist loadfile --no-loadscope-reorder -m "not realtime" --durations=15 --durations-min=5
 	$(BIN)/python -m pytest -m realtime $(REALTIME_TESTS)
 
 # ruff, the layering contracts (pyproject.toml [tool.importlinter]; the suite checks them too), the Dockerfile.

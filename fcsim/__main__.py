@@ -1,7 +1,5 @@
 """`python -m fcsim ...`: the same as the `fcsim` command."""
 
-import sys
+from fcsim.cli import console_main
 
-from fcsim.cli import main
-
-sys.exit(main())
+console_main()

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import gc
 import os
 import sys
 from collections.abc import Sequence
+from typing import NoReturn
 
 from fcsim.commands.common import CommandError
 from firmware_py.numerics import pin_blas_kernels  # noqa: E402 (no numpy behind it)
@@ -54,5 +56,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
 
 
+def console_main() -> NoReturn:
+    """The `fcsim` command (and `python -m fcsim`): main, then the process's exit. Every object alive then goes to
+    the collector's permanent generation first (gc.freeze), so the interpreter's last collections at shutdown skip
+    them: after an in-process flight that is numba's and the flight's ~100,000 objects, traversed for nothing as the
+    process ends (0.2-0.3 s of a 1.5 s `fcsim scenario`, docs/environment.md). The rest of the shutdown is as ever
+    (files closed, atexit functions run). Not in `main`, which tests and other programs call in their own process."""
+    status = main()
+    gc.freeze()
+    sys.exit(status)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    console_main()
