@@ -30,7 +30,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pytest
 
-from fcsim.sitl.launcher import Instance, InstanceConfig, ProcessStarter
+from fcsim.sitl.launcher import Instance, InstanceConfig
 from firmware_py import wire
 from firmware_py.forking import command_line
 from firmware_py.frames import ActuatorFrame, SensorFrame
@@ -180,17 +180,12 @@ def wait_exchanging(instance: int, timeout: float = STARTUP_S) -> None:
                 got += 1
 
 
-def process_starter() -> ProcessStarter:
-    """What starts an instance's processes in a test: fcsim.testing.process_starter (this worker's fork server,
-    imported and warmed up once, not per process)."""
-    from fcsim.testing import process_starter as starter  # here: pytest rewrites the plugin's asserts when it loads it
-
-    return starter()
-
-
 @contextmanager
 def service(instance: int, errlog: Path, tmp: Path, speed: str = "1", mode: str = "lockstep"):
-    """An Instance in service mode (no scenario: on the ground until stopped), its stderr to errlog."""
+    """An Instance in service mode (no scenario: on the ground until stopped), its stderr to errlog; its processes
+    started by fcsim.testing.process_starter (this worker's fork server, imported and warmed up once)."""
+    from fcsim.testing import process_starter  # here: pytest rewrites the plugin's asserts when it loads it
+
     with open(errlog, "wb") as err:
         inst = Instance(InstanceConfig(instance, mode=mode, speed=speed, scenario=None), tmp, stderr=err,
                         start=process_starter())

@@ -11,12 +11,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import process_starter
 
 from fcsim.physics import dynamics as dyn
 from fcsim.physics.simulator import Simulator
 from fcsim.runner import run_scenario
 from fcsim.scenarios import SCENARIOS, Failure, Hold, Mission, Scenario, Velocity, scenario_from_json, scenario_to_json
+from fcsim.testing import process_starter
 from firmware_py.airframe import GRAVITY, AirframeError, airframe_toml, load_airframe
 
 ROOT = Path(__file__).resolve().parents[1]

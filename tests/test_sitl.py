@@ -34,7 +34,6 @@ from conftest import (
     launch_sitl,
     physics_sim_time,
     probe,
-    process_starter,
     sensor_frame,
     service,
     text,
@@ -49,6 +48,7 @@ from fcsim.cli import main as fcsim_main
 from fcsim.runner import run_scenario
 from fcsim.scenarios import SCENARIOS
 from fcsim.sitl.launcher import run_in_processes
+from fcsim.testing import process_starter
 from firmware_py import wire
 from firmware_py.events import Event, EventKind
 from firmware_py.motor_faults import MotorFailure, RotorFault
