@@ -104,6 +104,31 @@ def _kalman_update(lam, var, sums, alive, q, r, jump_nis, min_informative, ceili
         var[i] *= 1.0 - gain * h[i]
 
 
+# EffectivenessEstimator's window, one (6, 4) array: rows 0-3 the sums _kalman_update takes (predicted thrust,
+# measured thrust, the model's uncertainty, ticks, per rotor), row 4 the summed rigid-body torque (N m, body; columns
+# 0-2) and the ticks counted (column 3), row 5 the inertia uncertainty of the window's torque (N per rotor).
+RIGID_ROW, TICKS = 4, (4, 3)
+UNCERTAINTY_ROW = 5
+
+
+@njit(cache=True)
+def tick_accumulated(window, estimate, d_inv, alive):
+    """The rest of a judged tick after accumulate_tick added it to the window's sums, on an estimator's window and
+    estimate ((2, 4): lambda_hat, variance) arrays, in place: count the tick and, if it closes the window, update the
+    filters. Returns whether the estimates moved."""
+    window[TICKS] += 1.0
+    if window[TICKS] < WINDOW:
+        return False
+    sums, rigid, uncertainty = window[0:4], window[RIGID_ROW, 0:3], window[UNCERTAINTY_ROW]
+    inertia_uncertainty(rigid, d_inv, MODEL_UNCERTAINTY, uncertainty)
+    sums[2, :] = uncertainty  # of the window's sum: the mean's, summed as the other rows are
+    rigid[:] = 0.0
+    window[TICKS] = 0.0
+    _kalman_update(estimate[0], estimate[1], sums, alive, Q_PER_UPDATE, R_N2, JUMP_NIS, MIN_INFORMATIVE_N,
+                   LAMBDA_CEILING)
+    return True
+
+
 class EffectivenessEstimator:
     """lambda_hat (4,) and std (4,) of rotors 1-4; `update` once per judged tick."""
 
@@ -111,20 +136,21 @@ class EffectivenessEstimator:
         """dt: the tick (s); d_inv: the inverse of the four-rotor mixing matrix (rotor thrusts from roll, pitch, yaw
         torque and thrust), through which an inertia error's torque reaches the rotors."""
         self.dt = dt
-        self.lam = np.ones(4)
-        self.var = np.full(4, INITIAL_STD**2)
-        self._sums = np.zeros((4, 4))  # this window's predicted thrust, measured thrust, uncertainty, ticks
+        self.estimate_array = np.empty((2, 4))  # lambda_hat, variance: `lam` and `var` are its rows
+        self.lam, self.var = self.estimate_array
+        self.lam[:] = 1.0
+        self.var[:] = INITIAL_STD**2
+        self.window = np.zeros((6, 4))  # this window's sums, rigid torque, ticks and uncertainty (RIGID_ROW..)
+        self._sums = self.window[0:4]
+        self._rigid = self.window[RIGID_ROW, 0:3]
         self._d_inv = d_inv
-        self._rigid = np.zeros(3)  # this window's rigid-body torque, N m (summed)
-        self._uncertainty = np.zeros(4)
-        self._ticks = 0
 
     def reset(self) -> None:
         """Every rotor healthy again, as at start (a repaired vehicle)."""
         self.lam[:] = 1.0
         self.var[:] = INITIAL_STD**2
         self._sums[:] = 0.0
-        self._ticks = 0
+        self.window[TICKS] = 0.0
 
     @property
     def std(self) -> np.ndarray:
@@ -136,33 +162,7 @@ class EffectivenessEstimator:
         D^-1, adds its square to R), rotors still carrying a propeller (a rotor no longer flown keeps its
         estimate). Returns whether the estimates moved (the tick closed a window)."""
         accumulate_tick(self._sums, self._rigid, f_pred, measured, rigid_torque)
-        return self.tick_accumulated(alive)
-
-    @property
-    def window_sums(self) -> np.ndarray:
-        """This window's sums (4, 4), as `update` keeps them: for a compiled caller that adds a tick with
-        accumulate_tick itself (then calls tick_accumulated)."""
-        return self._sums
-
-    @property
-    def window_rigid(self) -> np.ndarray:
-        """This window's summed rigid-body torque (3,), N m, body: see window_sums."""
-        return self._rigid
-
-    def tick_accumulated(self, alive: np.ndarray) -> bool:
-        """The rest of `update` after accumulate_tick added the tick to window_sums and window_rigid: count it and,
-        if it closes the window, update the filters. Returns whether the estimates moved."""
-        self._ticks += 1
-        if self._ticks < WINDOW:
-            return False
-        sums = self._sums
-        inertia_uncertainty(self._rigid, self._d_inv, MODEL_UNCERTAINTY, self._uncertainty)
-        sums[2] = self._uncertainty  # of the window's sum: the mean's, summed as the other rows are
-        self._rigid[:] = 0.0
-        self._ticks = 0
-        _kalman_update(self.lam, self.var, sums, alive, Q_PER_UPDATE, R_N2, JUMP_NIS, MIN_INFORMATIVE_N,
-                       LAMBDA_CEILING)
-        return True
+        return tick_accumulated(self.window, self.estimate_array, self._d_inv, alive)
 
     def settle(self, rotor: int, value: float) -> None:
         """Rotor 1..4's effectiveness is known (an announced loss: 0), for certain. A rotor no longer flown keeps

@@ -30,7 +30,14 @@ import math
 import numpy as np
 
 from firmware_py.airframe import Airframe
-from firmware_py.effectiveness import EffectivenessEstimator, accumulate_tick, inertia_uncertainty
+from firmware_py.control.thrust_efficiency import VALUE, ThrustEfficiency, efficiency_step
+from firmware_py.effectiveness import (
+    RIGID_ROW,
+    EffectivenessEstimator,
+    accumulate_tick,
+    inertia_uncertainty,
+    tick_accumulated,
+)
 from firmware_py.jit import njit
 
 LOST_FRACTION = 0.8  # missing thrust / predicted thrust, over the window, above which a rotor is lost
@@ -151,9 +158,8 @@ def _residual_step(rate, prev_rate, specific_force, f_pred, f_cmd, alive, J, D, 
 @njit(cache=True)
 def _judged_tick(speeds, prev_speeds, kt, rate, prev_rate, specific_force, f_pred, f_cmd, alive, J, D, D_inv, k, raw,
                  rigid, measured, ring, cursor, floor, sums, rigid_sums):
-    """A judged tick in one compiled call: _rotor_thrust, _residual_step, then the estimator's accumulate_tick into
-    its window sums `sums` and `rigid_sums` (the same arithmetic, in the same order, as the three called one after
-    the other). Returns _judge's bit mask."""
+    """A judged tick's arithmetic: _rotor_thrust, _residual_step, then the estimator's accumulate_tick into its window
+    sums `sums` and `rigid_sums`. Returns _judge's bit mask."""
     _rotor_thrust(f_pred, speeds, prev_speeds, kt)
     found = _residual_step(rate, prev_rate, specific_force, f_pred, f_cmd, alive, J, D, D_inv, k, raw, rigid, measured,
                            ring, cursor, floor)
@@ -161,7 +167,65 @@ def _judged_tick(speeds, prev_speeds, kt, rate, prev_rate, specific_force, f_pre
     return found
 
 
+# FailureDetector's floats, one array (one argument for its compiled tick), in this order: its per-tick vectors
+# (7, 4): F_PRED.. below, 3-vectors in the first three columns; its constants (CONSTANTS: _missing_thrust's five,
+# then MODEL_MASS..); the inertia J (3, 3), the mixing matrix D (4, 4) and its inverse.
+F_PRED, F_CMD, PREV_SPEEDS, RAW, RIGID, PREV_RATE, MEASURED = range(7)
+# _missing_thrust's constants: tick s, propeller inertia kg m^2, thrust coefficient N s^2, yaw drag N m s, the mass the
+# measured thrust is read with (MASS_READ, kg); then the model's mass (kg), the judged-thrust floor (N), the motor
+# lag over a tick and a running rotor's thrust range (N).
+KT, MASS_READ, MODEL_MASS, FLOOR_N, LAG, THRUST_MIN, THRUST_MAX = 2, 4, 5, 6, 7, 8, 9
+VECTORS, CONSTANTS, INERTIA, MIXING, MIXING_INV = (0, 28), (28, 38), (38, 47), (47, 63), (63, 79)
+STATE_SIZE = 79
+# _detector_tick's flags (bits of one int)
+JUDGING, HAVE_PREVIOUS, FOLLOW_COMMAND, MOVE_EFFICIENCY = 1, 2, 4, 8
+
+
+def state_views(state):
+    """The vectors, constants, J, D and D^-1 in a FailureDetector's state array (views; compiled as _state_views)."""
+    v = state[VECTORS[0]:VECTORS[1]].reshape((7, 4))
+    k = state[CONSTANTS[0]:CONSTANTS[1]]
+    J = state[INERTIA[0]:INERTIA[1]].reshape((3, 3))
+    D = state[MIXING[0]:MIXING[1]].reshape((4, 4))
+    D_inv = state[MIXING_INV[0]:MIXING_INV[1]].reshape((4, 4))
+    return v, k, J, D, D_inv
+
+
+_state_views = njit(cache=True)(state_views)
+
+
+@njit(cache=True)
+def _detector_tick(flags, rate, specific_force, speeds, command, allocation, efficiency, state, ring, cursor, alive,
+                   window, estimate):
+    """FailureDetector.update's arithmetic in one compiled call, in the order the flight controller's tick had it:
+    the thrust efficiency's step (MOVE_EFFICIENCY: thrust_efficiency.efficiency_step on `efficiency`), the mass the
+    measured thrust is read with, the judged tick (JUDGING and HAVE_PREVIOUS: _judged_tick and the estimator's
+    tick_accumulated on its window and estimate) or only the ESC thrust, then (FOLLOW_COMMAND) the command `command`
+    through the motor lag. Returns (_judge's bit mask, whether the estimates moved)."""
+    v, k, J, D, D_inv = _state_views(state)
+    judging = flags & JUDGING != 0
+    if flags & MOVE_EFFICIENCY:
+        efficiency_step(efficiency, specific_force[2], speeds, allocation)
+    k[MASS_READ] = k[MODEL_MASS] / efficiency[VALUE]
+    found = 0
+    judged = False
+    if judging and flags & HAVE_PREVIOUS:
+        found = _judged_tick(speeds, v[PREV_SPEEDS], k[KT], rate, v[PREV_RATE, :3], specific_force, v[F_PRED],
+                             v[F_CMD], alive, J, D, D_inv, k, v[RAW], v[RIGID, :3], v[MEASURED], ring, cursor,
+                             k[FLOOR_N], window[0:4], window[RIGID_ROW, 0:3])
+        judged = tick_accumulated(window, estimate, D_inv, alive)
+    else:
+        _rotor_thrust(v[F_PRED], speeds, v[PREV_SPEEDS], k[KT])
+        if not judging:
+            cursor[:] = 0
+        v[PREV_RATE, :3] = rate
+    if flags & FOLLOW_COMMAND:
+        _follow_command(v[F_CMD], command, k[THRUST_MIN], k[THRUST_MAX], k[LAG])
+    return found, judged
+
+
 _NONE_FOUND: frozenset[int] = frozenset()
+_ALL_HEALTHY = np.ones(4)  # the allocation of an update given no thrust efficiency to move (never read)
 
 
 class FailureDetector:
@@ -169,44 +233,35 @@ class FailureDetector:
         a = airframe
         l, kd = a.arm_length_m, a.torque_coefficient_m
         D = np.array([[0.0, l, 0.0, -l], [-l, 0.0, l, 0.0], [kd, -kd, kd, -kd], [1.0, 1.0, 1.0, 1.0]])
-        self.D = D
-        self.D_inv = np.linalg.inv(D)
-        self.J = np.ascontiguousarray(a.inertia_kg_m2, dtype=float)
+        self._state = np.zeros(STATE_SIZE)  # vectors, constants, J, D, D^-1: the views below
+        v, self._constants, self.J, self.D, self.D_inv = state_views(self._state)
+        self.D[:] = D
+        self.D_inv[:] = np.linalg.inv(D)
+        self.J[:] = a.inertia_kg_m2
+        self._constants[:] = (dt, a.propeller_inertia_zz_kg_m2, a.thrust_coefficient_n_s2, a.yaw_drag_n_m_s, a.mass_kg,
+                              a.mass_kg, MIN_THRUST_N_FRACTION * a.thrust_max_n,
+                              math.exp(-dt / a.motor_time_constant_s), a.thrust_min_n, a.thrust_max_n)
         self.a = a
         self.dt = dt
-        self.f_pred = np.zeros(4)  # each rotor's thrust over the last tick, from the ESC telemetry, N
-        self.f_cmd = np.zeros(4)  # the thrust the commands ask for, through the airframe's motor lag, N
-        self.lag = math.exp(-dt / a.motor_time_constant_s)
-        self._prev_speeds = np.zeros(4)  # the ESC speeds of the last tick, rad/s
-        self._raw = np.zeros(4)  # this tick's dF, N
-        self._rigid = np.zeros(3)  # this tick's rigid-body torque J alpha + w x J w, N m, body
-        self._prev_rate = np.zeros(3)  # the previous tick's gyro, rad/s (valid when _have_prev)
-        self._have_prev = False
+        self.f_pred = v[F_PRED]  # each rotor's thrust over the last tick, from the ESC telemetry, N
+        self.f_cmd = v[F_CMD]  # the thrust the commands ask for, through the airframe's motor lag, N
+        self._have_prev = False  # whether the state holds the last tick's ESC speeds and gyro (PREV_SPEEDS, PREV_RATE)
         self._ring = np.zeros((4, max(1, int(round(WINDOW_S / dt))), 4))  # the window's dF and F_pred, N
         self._cursor = np.zeros(2, dtype=np.int64)  # next slot, ticks in the window
-        self._constants = np.array([dt, a.propeller_inertia_zz_kg_m2, a.thrust_coefficient_n_s2, a.yaw_drag_n_m_s,
-                                    a.mass_kg])
-        self._floor_n = MIN_THRUST_N_FRACTION * a.thrust_max_n
-        self._kt = a.thrust_coefficient_n_s2
+        # The thrust efficiency the measured thrust is read with when `update` is given none to move (a
+        # ThrustEfficiency.state that only set_thrust_efficiency changes).
+        self._efficiency = np.array([1.0, 0.0, math.inf, a.thrust_coefficient_n_s2, a.mass_kg])
         self._known_lost: frozenset[int] = frozenset()
         self._alive = np.ones(4, dtype=bool)
         self.estimator = EffectivenessEstimator(dt, self.D_inv)
-        self._measured = np.zeros(4)  # the thrust each rotor produced in the last judged tick, N
         self.judged = False  # whether the last update moved the effectiveness estimates
         self.cut_out: frozenset[int] = frozenset()  # of the rotors the last update found lost: motors cut out
 
-    def _alive_mask(self, known_lost: frozenset[int]) -> np.ndarray:
-        """Rotors still believed to carry a propeller, as the residual wants them (rebuilt only on a change)."""
-        if known_lost != self._known_lost:
-            self._known_lost = known_lost
-            self._alive = np.array([(i + 1) not in known_lost for i in range(4)])
-        return self._alive
-
     def set_thrust_efficiency(self, efficiency: float) -> None:
-        """The flight controller's estimate of the thrust the rotors give per newton commanded, against the model
-        (firmware_py.control.thrust_efficiency): the measured thrust is read as mass / efficiency times the
+        """The thrust the rotors give per newton commanded, against the model (firmware_py.control.thrust_efficiency),
+        for the updates given no estimate to move: the measured thrust is read as mass / efficiency times the
         specific force, so a vehicle heavier than its model shows no missing thrust."""
-        self._constants[4] = self.a.mass_kg / efficiency
+        self._efficiency[VALUE] = efficiency
 
     @property
     def alive(self) -> np.ndarray:
@@ -220,24 +275,25 @@ class FailureDetector:
         self._cursor[:] = 0
 
     def update(self, rate: np.ndarray, specific_force: np.ndarray, rotor_speed: np.ndarray,
-               known_lost: frozenset[int], judging: bool) -> frozenset[int]:
+               known_lost: frozenset[int], judging: bool, efficiency: ThrustEfficiency | None = None,
+               allocation: np.ndarray | None = None, command: np.ndarray | None = None) -> frozenset[int]:
         """After a tick's sensor frame (gyro rad/s, accelerometer m/s^2, ESC speeds rad/s): rotors (1-based)
-        newly found lost."""
-        found = 0
-        self.judged = False
-        if judging and self._have_prev:
-            alive = self._alive_mask(known_lost)
-            est = self.estimator
-            found = _judged_tick(rotor_speed, self._prev_speeds, self._kt, rate, self._prev_rate, specific_force,
-                                 self.f_pred, self.f_cmd, alive, self.J, self.D, self.D_inv, self._constants,
-                                 self._raw, self._rigid, self._measured, self._ring, self._cursor, self._floor_n,
-                                 est.window_sums, est.window_rigid)
-            self.judged = est.tick_accumulated(alive)
-        else:
-            _rotor_thrust(self.f_pred, rotor_speed, self._prev_speeds, self._kt)
-            if not judging:
-                self._cursor[:] = 0
-            self._prev_rate[:] = rate
+        newly found lost.
+
+        A flight controller's tick hands over its thrust efficiency too, moved first (when judging) with the
+        effectiveness each rotor is allocated with (`allocation`), and the command it sent this tick (see
+        `command`): all of it in one compiled call."""
+        if known_lost != self._known_lost:  # the rotors still believed to carry a propeller, rebuilt on a change
+            self._known_lost = known_lost
+            self._alive = np.array([(i + 1) not in known_lost for i in range(4)])
+        flags = (judging * JUDGING | self._have_prev * HAVE_PREVIOUS | (command is not None) * FOLLOW_COMMAND
+                 | (judging and efficiency is not None) * MOVE_EFFICIENCY)
+        est = self.estimator
+        found, self.judged = _detector_tick(
+            flags, rate, specific_force, rotor_speed, self.f_cmd if command is None else command,
+            _ALL_HEALTHY if allocation is None else allocation,
+            self._efficiency if efficiency is None else efficiency.state, self._state, self._ring, self._cursor,
+            self._alive, est.window, est.estimate_array)
         self._have_prev = True
         if not found:
             return _NONE_FOUND
@@ -253,5 +309,5 @@ class FailureDetector:
 
     def command(self, thrust_cmd_n: np.ndarray) -> None:
         """The command sent this tick: the commanded thrusts follow it through the motor lag over the next tick."""
-        a = self.a
-        _follow_command(self.f_cmd, thrust_cmd_n, a.thrust_min_n, a.thrust_max_n, self.lag)
+        k = self._constants
+        _follow_command(self.f_cmd, thrust_cmd_n, k[THRUST_MIN], k[THRUST_MAX], k[LAG])

@@ -131,22 +131,22 @@ class FlightController:
         return self.library.get(failed)
 
     def _warm_up_flight(self) -> None:
-        """Fly a throwaway copy of this controller for a few ticks (take-off, hover long enough to close the
+        """Fly a throwaway copy of this controller for a few ticks (disarmed, take-off, hover long enough to close the
         effectiveness estimator's windows, a rotor lost), so every compiled function of the nominal path and of the
         failure detector is loaded, or on a cold cache compiled, now: a compile in flight would stall the loop (and
         the MAVLink thread with it) for seconds, and the physics would report the flight controller lost
         (tests/test_warm_up.py checks that a flight compiles nothing more)."""
         twin = FlightController(self.airframe, self.settings, library=self.library)  # resets what it takes
         speeds = np.full(4, self.airframe.rotor_speed(self.airframe.weight_n / 4))
-        heights = (self.commander.ground_z_m,) + (2.0,) * (2 * WINDOW + 3)
+        heights = (self.commander.ground_z_m,) * 2 + (2.0,) * (2 * WINDOW + 3)  # a tick disarmed first
         for k, z in enumerate(heights):
             frame = SensorFrame(k, self.dt * k, np.array([0.0, 0.0, z]), np.zeros(3),
                                 np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3), np.array([0.0, 0.0, GRAVITY]), speeds)
-            if k == 0:
+            if k == 1:
                 twin.last_position = frame.position_m
                 twin.arm()
                 twin.takeoff(1.0)
-            elif k == 1:
+            elif k == 2:
                 twin.start_in_flight(frame.position_m)
             elif k == len(heights) - 2:
                 twin.report_failure({4})
@@ -296,19 +296,20 @@ class FlightController:
             self._schedule_position_loop(self._scheduled_rate)
             self._scheduled_rate = None
         sensor, self._judged = self._judged, None
+        det = self.detector
         if sensor is not None:
             clear = sensor.position_m[2] > self.commander.ground_z_m + self.settings.detection_min_height_m
             # Also after a failure, once known: the lost rotors are then stopped and the ratio is the
             # vehicle's again (the few ticks before a detection barely move a 0.5 s estimate).
             flown = self.supervisor.configuration is not Configuration.UNCONTROLLABLE
             judging = clear and flown
-            self.efficiency.update(float(sensor.specific_force_m_s2[2]), sensor.rotor_speed_rad_s,
-                                   self.health.allocation, judging)
-            if self.detector is not None:
-                self.detector.set_thrust_efficiency(self.efficiency.value)
+            if det is None:
+                self.efficiency.update(float(sensor.specific_force_m_s2[2]), sensor.rotor_speed_rad_s,
+                                       self.health.allocation, judging)
+            else:  # the detector moves the efficiency estimate and takes the command in its own compiled tick
                 self._detect(sensor, judging)
-        if self.detector is not None:
-            self.detector.command(self.last_command)
+        elif det is not None:
+            det.command(self.last_command)
 
     def _detect(self, sensor: SensorFrame, judging: bool) -> None:
         """The failure detector's judgement of a tick's sensor frame; judging: flown (not UNCONTROLLABLE) and
@@ -316,7 +317,7 @@ class FlightController:
         sup = self.supervisor
         det = self.detector
         found = det.update(sensor.angular_rate_rad_s, sensor.specific_force_m_s2, sensor.rotor_speed_rad_s, sup.failed,
-                           judging)
+                           judging, self.efficiency, self.health.allocation, self.last_command)
         # A loss that leaves no relaxed hover is never declared: it would stop the rotors, a certain crash (what looks
         # like it, on a rotor next to a lost one, is the reduced-attitude flight's own transient).
         if found:

@@ -102,7 +102,9 @@ def test_a_damaged_file_is_designed_again_and_replaced(cache: Path) -> None:
     stored.write_bytes(good[: len(good) // 2])  # a write cut short (the cache writes atomically; a disk may not)
     lib = library()
     lib.design_all()
-    assert len(lib.designed) == 6 and stored.read_bytes() == good
+    # The same design, not necessarily the same bytes: the first design a process makes shares objects with the gain
+    # schedules it builds (the pickle then refers to them once), a later one of the same case does not.
+    assert len(lib.designed) == 6 and same(pickle.loads(stored.read_bytes()), pickle.loads(good))
 
 
 def test_a_cache_others_may_write_is_not_read(cache: Path) -> None:

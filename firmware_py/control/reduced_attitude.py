@@ -128,6 +128,7 @@ class OperatingPoint:
 
     def __post_init__(self) -> None:
         self.K_neg = -self.K  # u = K_neg x, without negating K every tick
+        self.reference = np.concatenate([self.s_bar, self.thrust_bar])  # both in one argument of the compiled tick
 
     @property
     def thrust_total(self) -> float:
@@ -150,6 +151,8 @@ class Family:
         self.grid = [pt.spin_rate_rad_s for pt in self.points]
         self.mpc_points = [pt for pt in self.points if pt.mpc is not None]
         self.integrated_array = np.array(self.integrated, dtype=np.int64)
+        # The running rotors and the integrators in one argument of the compiled tick: count, running, integrated.
+        self.layout = np.array([len(self.running), *self.running, *self.integrated], dtype=np.int64)
         # Midpoints between grid points: the nearest point is found by bisection.
         self._bounds = [0.5 * (a + b) for a, b in zip(self.grid[:-1], self.grid[1:], strict=True)]
 
@@ -224,18 +227,44 @@ def _actuate(f_nom, u, T, pair_a, pair_b, opposite, lo, hi, x, z, integrated, dt
     return cmd, saturated
 
 
+# ReducedAttitudeController's per-tick state, one array (one argument for the compiled tick): the motor-lag model
+# f_est (N, rotors 1-4), the integrators z (as many as the family has, at most 2), the inputs u (N, at most 2), the
+# slewed desired direction n (world) and whether it is set yet (1.0).
+F_EST, Z, U, N_WORLD, HAS_N_WORLD = 0, 4, 6, 8, 11
+STATE_SIZE = 12
+# Its constants (ReducedAttitudeController._constants): the tilt limit (rad), the direction's largest turn in a tick
+# (rad), the least n_z divided by, a running rotor's thrust range (N), the tick (s) and the motor lag over a tick.
+MAX_TILT, MAX_STEP, MIN_AXIS_Z, THRUST_LO, THRUST_HI, DT, LAG = range(7)
+
+
+def state_views(state, n_integrators, n_inputs):
+    """f_est, z, u and the slewed direction in a controller's state array (views; compiled as _state_views)."""
+    return (state[F_EST:F_EST + 4], state[Z:Z + n_integrators], state[U:U + n_inputs],
+            state[N_WORLD:N_WORLD + 3])
+
+
+_state_views = njit(cache=True)(state_views)
+
+
 @njit(cache=True)
-def _lqi_step(R, rate, force_world, previous, has_previous, max_tilt_rad, max_step_rad, min_axis_z, s_bar,
-              thrust_bar, f_est, running, z, K_neg, u, T, pair_a, pair_b, opposite, lo, hi, integrated, dt, lag,
-              n_world_out, n_body_out, cmd_out):
-    """One LQI tick in one compiled call: _observe, u = K_neg x, _actuate. Writes n world, n body and the rotor
-    commands into the three last arrays (arrays handed back from a compiled call cost more than filling them);
-    returns saturated. u (written), z and f_est (advanced as in _actuate) change in place."""
-    n_world, x, n_b, f_nom = _observe(R, rate, force_world, previous, has_previous, max_tilt_rad, max_step_rad,
-                                      min_axis_z, s_bar, thrust_bar, f_est, running, z)
+def _lqi_step(R, rate, force_world, constants, reference, K_neg, T, layout, pair_a, pair_b, opposite, state,
+              n_body_out, cmd_out):
+    """One LQI tick in one compiled call: _observe, u = K_neg x, _actuate. reference: the operating point's s̄ and
+    thrust_bar (OperatingPoint.reference); layout: the family's running rotors and integrators (Family.layout);
+    state and constants: the controller's (F_EST.., MAX_TILT..), its f_est, z, u and direction advanced in place.
+    Writes n in body axes and the rotor commands (N) into the two last arrays (arrays handed back from a compiled
+    call cost more than filling them); returns saturated."""
+    k = layout[0]
+    running, integrated = layout[1:1 + k], layout[1 + k:]
+    f_est, z, u, previous = _state_views(state, integrated.shape[0], T.shape[1])
+    n_world, x, n_b, f_nom = _observe(R, rate, force_world, previous, state[HAS_N_WORLD] != 0.0, constants[MAX_TILT],
+                                      constants[MAX_STEP], constants[MIN_AXIS_Z], reference[0:4], reference[4:8],
+                                      f_est, running, z)
     u[:] = K_neg @ x
-    cmd, saturated = _actuate(f_nom, u, T, pair_a, pair_b, opposite, lo, hi, x, z, integrated, dt, f_est, lag)
-    n_world_out[:] = n_world
+    cmd, saturated = _actuate(f_nom, u, T, pair_a, pair_b, opposite, constants[THRUST_LO], constants[THRUST_HI], x,
+                              z, integrated, constants[DT], f_est, constants[LAG])
+    previous[:] = n_world
+    state[HAS_N_WORLD] = 1.0
     n_body_out[:] = n_b
     cmd_out[:] = cmd
     return saturated
@@ -289,10 +318,22 @@ class ReducedAttitudeController:
             _SCHEDULES[key] = (spin_up, flight)
         self.spin_up, self.flight = _SCHEDULES[key]
         self.lag = math.exp(-dt / airframe.motor_time_constant_s)
-        # Per-tick constants, computed once (the same values _control computed every tick).
-        self._max_step_rad = t.max_tilt_rate_rad_s * dt  # the commanded direction's largest turn in a tick, rad
-        self._limits_n = (airframe.thrust_min_n, airframe.thrust_max_n)  # a running rotor's thrust range, N
+        # Per-tick constants, computed once (MAX_TILT..): the commanded direction's largest turn in a tick is
+        # max_tilt_rate_rad_s * dt.
+        self._constants = np.array([t.max_tilt_rad, t.max_tilt_rate_rad_s * dt, t.min_axis_z, airframe.thrust_min_n,
+                                    airframe.thrust_max_n, dt, self.lag])
+        self._state = np.zeros(STATE_SIZE)  # F_EST..: f_est, z, u and the slewed direction are views of it
         self.reset()
+
+    _VIEWS = ("f_est", "z", "u", "_n_world")  # views of _state: not pickled, rebuilt from it
+
+    def __getstate__(self) -> dict:
+        return {k: v for k, v in self.__dict__.items() if k not in self._VIEWS}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        family = self._family_now or self.flight
+        self.f_est, self.z, self.u, self._n_world = state_views(self._state, len(family.integrated), family.T.shape[1])
 
     def reset(self) -> None:
         """Forget the flight: integrators, motor-lag model, inputs, the slewed direction and the MPC solvers' warm
@@ -301,14 +342,15 @@ class ReducedAttitudeController:
         for family in (self.spin_up, self.flight):
             for point in family.mpc_points:
                 point.mpc.reset()
-        self.z = np.zeros(len(self.flight.integrated))
-        self.f_est = np.zeros(4)  # the thrust each rotor is believed to produce (motor-lag model), N
-        self.u = np.zeros(self.model.n_inputs)
+        self._state[:] = 0.0  # no direction set yet (HAS_N_WORLD 0)
+        # f_est: the thrust each rotor is believed to produce (motor-lag model), N; z, u: sized by the family flown.
+        self.f_est, self.z, self.u, self._n_world = state_views(self._state, len(self.flight.integrated),
+                                                                self.model.n_inputs)
         self.n_body = np.array([0.0, 0.0, 1.0])
         self.saturated = False
         self._tick = 0
         self._family_now: Family | None = None
-        self._n_cmd: np.ndarray | None = None
+        self._opposite_now = -1  # the opposite rotor (0-based) the family flown commands, -1 for none
 
     def _integrators(self, model) -> list[int]:
         """Integrators on both axis errors with two inputs; with one input, on the one that keeps the
@@ -410,39 +452,37 @@ class ReducedAttitudeController:
         family = self.spin_up if phase is Phase.SPIN_UP else self.flight
         if family is not self._family_now:
             self._family_now = family
-            self.z = np.zeros(len(family.integrated))
-            self.u = np.zeros(family.T.shape[1])
+            self._state[Z:N_WORLD] = 0.0  # integrators and inputs start at 0 (f_est and the direction go on)
+            self.f_est, self.z, self.u, self._n_world = state_views(self._state, len(family.integrated),
+                                                                    family.T.shape[1])
+            self._opposite_now = self._opposite if len(family.running) == 3 else -1
             self._tick = 0
         cmd = self._control(family, R, rate, force_world)
         self._tick += 1
         return cmd
 
     def _control(self, family: Family, R: np.ndarray, rate: np.ndarray, force_world: np.ndarray) -> np.ndarray:
-        t = self.tuning
-        lo, hi = self._limits_n
         spin = abs(float(rate[2]))
         point = family.nearest(spin)
-        has_previous = self._n_cmd is not None  # without one, any array stands in (numba types it, never reads it)
-        previous = self._n_cmd if has_previous else force_world
-        opposite = self._opposite if len(family.running) == 3 else -1
         pair_a, pair_b = self._pair
         if self.kind == "lqi":
             # New arrays every tick, as before (a caller may keep what it was handed).
-            self._n_cmd, self.n_body, cmd = np.empty(3), np.empty(3), np.empty(4)
-            self.saturated = _lqi_step(
-                R, rate, force_world, previous, has_previous, t.max_tilt_rad, self._max_step_rad,
-                t.min_axis_z, point.s_bar, point.thrust_bar, self.f_est, family.running, self.z, point.K_neg,
-                self.u, family.T, pair_a, pair_b, opposite, lo, hi, family.integrated_array, self.dt, self.lag,
-                self._n_cmd, self.n_body, cmd)
+            self.n_body, cmd = np.empty(3), np.empty(4)
+            self.saturated = _lqi_step(R, rate, force_world, self._constants, point.reference, point.K_neg, family.T,
+                                       family.layout, pair_a, pair_b, self._opposite_now, self._state, self.n_body,
+                                       cmd)
             return cmd
-        self._n_cmd, x, self.n_body, f_nom = _observe(
-            R, rate, force_world, previous, has_previous, t.max_tilt_rad, self._max_step_rad,
-            t.min_axis_z, point.s_bar, point.thrust_bar, self.f_est, family.running, self.z)
-        if self._tick % t.mpc_period_ticks == 0:
-            lower, upper = self._input_bounds(f_nom, opposite, family.T.shape[1])
-            self.u = family.nearest_mpc(spin).mpc.solve(x, lower, upper)
-        cmd, self.saturated = _actuate(f_nom, self.u, family.T, pair_a, pair_b, opposite, lo, hi, x, self.z,
-                                       family.integrated_array, self.dt, self.f_est, self.lag)
+        c, state = self._constants, self._state
+        n_world, x, self.n_body, f_nom = _observe(
+            R, rate, force_world, self._n_world, state[HAS_N_WORLD] != 0.0, c[MAX_TILT], c[MAX_STEP], c[MIN_AXIS_Z],
+            point.s_bar, point.thrust_bar, self.f_est, family.running, self.z)
+        self._n_world[:] = n_world
+        state[HAS_N_WORLD] = 1.0
+        if self._tick % self.tuning.mpc_period_ticks == 0:
+            lower, upper = self._input_bounds(f_nom, self._opposite_now, family.T.shape[1])
+            self.u[:] = family.nearest_mpc(spin).mpc.solve(x, lower, upper)
+        cmd, self.saturated = _actuate(f_nom, self.u, family.T, pair_a, pair_b, self._opposite_now, c[THRUST_LO],
+                                       c[THRUST_HI], x, self.z, family.integrated_array, self.dt, self.f_est, self.lag)
         return cmd
 
 

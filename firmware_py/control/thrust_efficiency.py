@@ -37,25 +37,38 @@ def _allocated_esc_thrust(kt, speeds, allocation):
     return total
 
 
+# ThrustEfficiency.state, one array (a compiled caller takes the estimate and its constants in one argument):
+VALUE, BLEND, FLOOR_N, KT, MASS_KG = range(5)  # eta; dt / (TIME_CONSTANT_S + dt); the judged-thrust floor, N;
+# the thrust coefficient, N s^2; the model's mass, kg
+
+
+@njit(cache=True)
+def efficiency_step(state, specific_force_z_m_s2, speeds, allocation):
+    """One judged tick of the estimate in `state` (ThrustEfficiency.state, in place): ESC speeds (rad/s), the
+    accelerometer along body z (m/s^2), the effectiveness each rotor is allocated with."""
+    total = _allocated_esc_thrust(state[KT], speeds, allocation)
+    if total < state[FLOOR_N]:
+        return
+    ratio = specific_force_z_m_s2 * state[MASS_KG] / total
+    value = state[VALUE] + state[BLEND] * (ratio - state[VALUE])
+    state[VALUE] = min(max(value, LIMITS[0]), LIMITS[1])
+
+
 class ThrustEfficiency:
     def __init__(self, airframe: Airframe, dt: float) -> None:
         self.airframe = airframe
-        self.value = 1.0
-        self._blend = dt / (TIME_CONSTANT_S + dt)
-        self._floor_n = MIN_THRUST_FRACTION * airframe.weight_n
-        self._kt = airframe.thrust_coefficient_n_s2
-        self._mass_kg = airframe.mass_kg
+        self.state = np.array([1.0, dt / (TIME_CONSTANT_S + dt), MIN_THRUST_FRACTION * airframe.weight_n,
+                               airframe.thrust_coefficient_n_s2, airframe.mass_kg])
+
+    @property
+    def value(self) -> float:
+        """eta: the thrust the rotors give per newton the model predicts (1 for a vehicle as modelled)."""
+        return float(self.state[VALUE])
 
     def update(self, specific_force_z_m_s2: float, rotor_speed_rad_s: np.ndarray, allocation: np.ndarray,
                judging: bool) -> None:
         """After a tick's sensor frame (accelerometer along body z, m/s^2; ESC speeds, rad/s) and the effectiveness
         the mixer allocates each rotor with (1 for a healthy one): move the estimate toward the measured ratio
-        (when judging)."""
-        if not judging:
-            return
-        total = _allocated_esc_thrust(self._kt, rotor_speed_rad_s, allocation)
-        if total < self._floor_n:
-            return
-        ratio = specific_force_z_m_s2 * self._mass_kg / total
-        value = self.value + self._blend * (ratio - self.value)
-        self.value = min(max(value, LIMITS[0]), LIMITS[1])
+        (when judging). (A flight controller with a failure detector has it do this in its own compiled tick.)"""
+        if judging:
+            efficiency_step(self.state, specific_force_z_m_s2, rotor_speed_rad_s, allocation)
