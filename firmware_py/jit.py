@@ -7,6 +7,12 @@ for a package the flight itself never uses. Importing this module first loads sc
 (the package's __init__ skipped: the extension module needs nothing of it), so numba's check finds it loaded and
 calls the same BLAS as before; the package proper is imported, as usual, by whatever asks for it later (the
 controller design). Compiled modules take `njit` from here instead of from numba, so no process can miss this.
+
+It also makes numba's cache loads lighter (defer_typing_refresh): loading a cached function refreshes numba's target
+context (the lowering registries its code is linked against) but no longer its typing context too, whose
+registries (the typing templates of every numpy and Python feature: 0.1 s of CPU at a process's first compiled
+call) only a compile needs, and a compile refreshes both itself. A flight whose functions are all cached then never
+loads them.
 """
 
 from __future__ import annotations
@@ -18,7 +24,7 @@ import types
 
 from numba import njit
 
-__all__ = ["njit", "import_blas_alone"]
+__all__ = ["njit", "import_blas_alone", "defer_typing_refresh"]
 
 BLAS_MODULE = "scipy.linalg.cython_blas"
 
@@ -46,3 +52,33 @@ def import_blas_alone() -> None:
         del sys.modules[package_name]  # `import scipy.linalg` then runs the package's __init__ as ever
 
 import_blas_alone()
+
+
+def defer_typing_refresh() -> bool:
+    """Let numba's cache loads (numba.core.caching.Cache.load_overload) refresh only the target context: its
+    additional registries and the builtin lowering registry, as BaseContext.refresh does before it refreshes the
+    typing context, which is left to the next compile (numba.core.compiler.CompilerBase refreshes both contexts
+    before it types anything). Returns whether it applied: to numba's internals as this module knows them (numba
+    0.68's; tests/test_jit.py checks them), with any others numba is left as it is."""
+    from numba.core import caching, imputils
+
+    cache = caching.Cache
+    if getattr(cache.load_overload, "_fcsim_deferred", False):
+        return True
+    if not all(hasattr(cache, name) for name in ("_load_overload", "_guard_against_spurious_io_errors")):
+        return False
+    if not hasattr(imputils, "builtin_registry"):
+        return False
+
+    def load_overload(self, sig, target_context):  # numba's own, less the typing context's refresh
+        target_context.load_additional_registries()
+        target_context.install_registry(imputils.builtin_registry)
+        with self._guard_against_spurious_io_errors():
+            return self._load_overload(sig, target_context)
+
+    load_overload._fcsim_deferred = True
+    cache.load_overload = load_overload
+    return True
+
+
+defer_typing_refresh()

@@ -1,5 +1,6 @@
 """firmware_py.jit: a process's first compiled function finds SciPy's BLAS loaded without the scipy.linalg package
-(0.3 s a process), computes with it as before, and the package imports as usual afterwards."""
+(0.3 s a process), computes with it as before, and the package imports as usual afterwards; cached functions load
+without numba's typing registries, and a function compiled afterwards types and runs as ever."""
 
 from __future__ import annotations
 
@@ -26,3 +27,31 @@ print(loaded_without_package, np.allclose(torque, expected, rtol=0, atol=1e-15),
 def test_blas_is_loaded_alone_and_scipy_linalg_still_imports() -> None:
     out = subprocess.run([sys.executable, "-c", CODE], capture_output=True, text=True, timeout=300, check=True)
     assert out.stdout.split() == ["True", "True", "True", "8.0"], out.stdout + out.stderr
+
+
+DEFERRED = """
+import sys
+import numpy as np
+from firmware_py import jit
+from fcsim.physics import dynamics
+R = dynamics.rotation_matrix(np.array([np.cos(0.3), np.sin(0.3), 0.0, 0.0]))  # cached: loaded, not compiled
+typing = dynamics.rotation_matrix.targetdescr.typing_context
+typing_loaded = len(typing._registries)
+loaded_from_cache = dynamics.rotation_matrix.stats.cache_hits
+@jit.njit  # a compile after the loads: it calls the loaded function and types numpy features
+def tilt(q):
+    return np.degrees(np.arccos(dynamics.rotation_matrix(q)[2, 2])) + np.linalg.norm(q) * 0.0
+compiled_ok = abs(tilt(np.array([np.cos(0.3), np.sin(0.3), 0.0, 0.0])) - np.degrees(0.6)) < 1e-12
+print(jit.defer_typing_refresh(), sum(loaded_from_cache.values()) > 0, typing_loaded, len(typing._registries),
+      abs(R[2, 2] - np.cos(0.6)) < 1e-15, compiled_ok)
+"""
+
+
+def test_cached_functions_load_without_the_typing_registries_and_a_later_compile_still_types() -> None:
+    warm = subprocess.run([sys.executable, "-c", "from fcsim.physics import dynamics; import numpy as np; "
+                           "dynamics.rotation_matrix(np.array([1.0, 0.0, 0.0, 0.0]))"], capture_output=True,
+                          text=True, timeout=300, check=True)  # the cache holds rotation_matrix now, if it did not
+    out = subprocess.run([sys.executable, "-c", DEFERRED], capture_output=True, text=True, timeout=300, check=True)
+    applied, from_cache, registries_at_load, registries_after_compile, value_ok, compiled_ok = out.stdout.split()
+    assert (applied, from_cache, value_ok, compiled_ok) == ("True", "True", "True", "True"), out.stdout + warm.stderr
+    assert int(registries_at_load) < int(registries_after_compile), out.stdout  # typing refreshed by the compile
