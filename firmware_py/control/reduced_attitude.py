@@ -332,7 +332,10 @@ class ReducedAttitudeController:
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
-        family = self._family_now or self.flight
+        self._bind_state(self._family_now or self.flight)
+
+    def _bind_state(self, family: Family) -> None:
+        """f_est, z, u and the slewed direction as views of _state, z and u sized for the family flown."""
         self.f_est, self.z, self.u, self._n_world = state_views(self._state, len(family.integrated), family.T.shape[1])
 
     def reset(self) -> None:
@@ -344,8 +347,7 @@ class ReducedAttitudeController:
                 point.mpc.reset()
         self._state[:] = 0.0  # no direction set yet (HAS_N_WORLD 0)
         # f_est: the thrust each rotor is believed to produce (motor-lag model), N; z, u: sized by the family flown.
-        self.f_est, self.z, self.u, self._n_world = state_views(self._state, len(self.flight.integrated),
-                                                                self.model.n_inputs)
+        self._bind_state(self.flight)
         self.n_body = np.array([0.0, 0.0, 1.0])
         self.saturated = False
         self._tick = 0
@@ -453,8 +455,7 @@ class ReducedAttitudeController:
         if family is not self._family_now:
             self._family_now = family
             self._state[Z:N_WORLD] = 0.0  # integrators and inputs start at 0 (f_est and the direction go on)
-            self.f_est, self.z, self.u, self._n_world = state_views(self._state, len(family.integrated),
-                                                                    family.T.shape[1])
+            self._bind_state(family)
             self._opposite_now = self._opposite if len(family.running) == 3 else -1
             self._tick = 0
         cmd = self._control(family, R, rate, force_world)

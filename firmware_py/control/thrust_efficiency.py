@@ -37,9 +37,10 @@ def _allocated_esc_thrust(kt, speeds, allocation):
     return total
 
 
-# ThrustEfficiency.state, one array (a compiled caller takes the estimate and its constants in one argument):
-VALUE, BLEND, FLOOR_N, KT, MASS_KG = range(5)  # eta; dt / (TIME_CONSTANT_S + dt); the judged-thrust floor, N;
-# the thrust coefficient, N s^2; the model's mass, kg
+# ThrustEfficiency.state, one array (a compiled caller takes the estimate and its constants in one argument): eta;
+# the blend dt / (TIME_CONSTANT_S + dt); the least predicted thrust judged, N; the thrust coefficient, N s^2; the
+# model's mass, kg.
+VALUE, BLEND, FLOOR_N, KT, MASS_KG = range(5)
 
 
 @njit(cache=True)
