@@ -3,6 +3,10 @@ PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
+# The per-tick functions compiled ahead of time (python -m fcsim.aot, firmware_py/jit.py): rebuilt when a source
+# changes; without a C compiler the build says so and numba's JIT stays in use.
+AOT    := $(VENV)/.aot-built
+SOURCES := $(shell find firmware_py fcsim -name '*.py')
 # The modules with real-time tests (run alone after the rest): collecting only them saves collecting the suite again.
 REALTIME_TESTS := $(shell grep -l 'mark.realtime' tests/test_*.py)
 export OPENBLAS_NUM_THREADS := 1
@@ -11,7 +15,7 @@ export MPLBACKEND := Agg
 
 .PHONY: setup sitl paper test lint bench docker-test clean
 
-setup: $(STAMP)
+setup: $(AOT)
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -20,16 +24,20 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install --quiet --no-deps 'MAVProxy>=1.8'
 	touch $(STAMP)
 
-sitl: $(STAMP)
+$(AOT): $(STAMP) $(SOURCES)
+	$(BIN)/python -m fcsim.aot || true
+	touch $(AOT)
+
+sitl: $(AOT)
 	$(BIN)/fcsim sitl
 
-paper: $(STAMP)
+paper: $(AOT)
 	$(BIN)/fcsim paper
 
 # Two pytest workers (pytest-xdist, a test file per worker at a time, the longest files first: tests/conftest.py):
 # most tests wait on flights and processes, and the two cores overlap them. Real-time tests (marker `realtime`) then run alone: their loop's deadlines must
 # not share the cores with another test's flights; they skip themselves, loudly, when the host steals CPU.
-test: $(STAMP)
+test: $(AOT)
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -n 2 --dist loadfile --no-loadscope-reorder -m "not realtime" --durations=15 --durations-min=5
 	$(BIN)/python -m pytest -m realtime $(REALTIME_TESTS)
@@ -46,7 +54,7 @@ lint: $(STAMP)
 docker-test: $(STAMP)
 	PYTHON=$(BIN)/python docker/test.sh || { status=$$?; [ $$status = 77 ] || exit $$status; }
 
-bench: $(STAMP)
+bench: $(AOT)
 	$(BIN)/python benchmarks/run.py
 
 clean:

@@ -220,7 +220,7 @@ def fill_log_row(row: np.ndarray, t: float, state: np.ndarray, ref: np.ndarray, 
     row[36:40] = lam_hat
 
 
-@njit(cache=True)
+@njit(cache=True, aot="f8[::1], f8, f8[::1], f8[::1], f8[::1], f8, f8[::1], f8[::1], f8[::1], i8, f8[::1]")
 def log_row_and_checks(row: np.ndarray, t: float, state: np.ndarray, ref: np.ndarray, lam: np.ndarray,
                        thrust_scale: float, cmd: np.ndarray, n_body: np.ndarray, n_bar: np.ndarray,
                        configuration: int, lam_hat: np.ndarray) -> tuple[bool, bool]:
@@ -229,7 +229,7 @@ def log_row_and_checks(row: np.ndarray, t: float, state: np.ndarray, ref: np.nda
     return state_checks(state)
 
 
-@njit(cache=True)
+@njit(cache=True, aot="f8[::1]")
 def state_checks(s: np.ndarray) -> tuple[bool, bool]:
     """(diverged, outside the flight area) of a simulator state (layout of fcsim.physics.dynamics).
 

@@ -122,7 +122,7 @@ def _judge(ring, cursor, raw, f_pred, f_cmd, rigid, alive, D_inv, floor):
     return found
 
 
-@njit(cache=True)
+@njit(cache=True, aot="f8[::1], f8[::1], f8, f8, f8")
 def _follow_command(f_cmd, thrust_cmd_n, lo, hi, lag):
     """The thrusts the commands ask for (N, in place) after one tick of the airframe's motor lag, as ESCs apply a
     command: within [lo, hi], and 0 for a rotor commanded to stop."""
@@ -194,7 +194,8 @@ def state_views(state):
 _state_views = njit(cache=True)(state_views)
 
 
-@njit(cache=True)
+@njit(cache=True, aot="i8, f8[::1], f8[::1], f8[::1], f8[::1], f8[::1], f8[::1], f8[::1], f8[:, :, ::1], i8[::1], "
+                      "b1[::1], f8[:, ::1], f8[:, ::1]")
 def _detector_tick(flags, rate, specific_force, speeds, command, allocation, efficiency, state, ring, cursor, alive,
                    window, estimate):
     """FailureDetector.update's arithmetic in one compiled call, in the order the flight controller's tick had it:

@@ -59,7 +59,7 @@ def relative_effectiveness(lam_hat: np.ndarray, alive: np.ndarray) -> np.ndarray
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, aot="f8[::1], b1[::1], f8[::1]")
 def _relative_effectiveness(lam_hat, alive, out):
     """relative_effectiveness into `out` (4,), compiled (the numpy calls cost more than the arithmetic)."""
     flying = lam_hat[alive]

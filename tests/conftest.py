@@ -48,6 +48,30 @@ SMOKE_SPEC = REPO / "campaigns" / "smoke.toml"  # the quick campaign users try f
 CHILD_MODULES = ("firmware_py.process", "fcsim.sitl.physics_process", "firmware_py.mavlink.server")
 HEADER = wire.HEADER_SIZE  # bytes
 STARTUP_S = 90.0  # two Python processes importing numpy, scipy, numba: seen over 30 s on a loaded 2-core machine
+# Python source for a test's own interpreter: fly_every_kind() flies every failure kind the detector judges, both
+# controllers, gusts, a take-off, landings and touchdowns (tests/test_warm_up.py, tests/test_aot.py).
+FLIGHTS_OF_EVERY_KIND = r"""
+import json, sys
+from dataclasses import replace
+from fcsim.runner import run_scenario
+from fcsim.scenarios import SCENARIOS, Failure, Hold, Scenario
+from fcsim.physics.environment import Wind
+from firmware_py.motor_faults import MotorFailure
+
+def fly_every_kind():
+    detected = [Failure(0.5, (4,), False), Failure(0.5, (2, 4), False),
+                Failure(0.5, (2,), False, MotorFailure.PARTIAL, 0.5),
+                Failure(0.5, (1,), False, MotorFailure.PARTIAL, 0.3)]
+    for failure in detected:
+        for controller in ("lqi", "mpc"):
+            run_scenario(Scenario("warm", "", 2.0, (failure, Hold(0.5))), controller=controller, seed=1)
+    for kind in (MotorFailure.STUCK, MotorFailure.GARBAGE, MotorFailure.SLOW, MotorFailure.DELAYED,
+                 MotorFailure.INTERMITTENT):
+        run_scenario(Scenario("warm", "", 2.0, (Failure(0.5, (3,), False, kind), Hold(0.5))), seed=1)
+    run_scenario(Scenario("gusty", "", 1.0, (Hold(0.5),), wind=Wind((2.0, 0.0, 0.0), 1.0)), seed=1)
+    run_scenario(SCENARIOS["takeoff-land"])
+    run_scenario(SCENARIOS["land-case1"])
+"""
 
 # A suite started with Ctrl-C ignored (`nohup make test &`, or a script's background job: POSIX shells start those
 # with SIGINT ignored) would hand that on to every process it starts, and the tests of Ctrl-C would hang or fail.

@@ -1,11 +1,15 @@
 """firmware_py.jit: a process's first compiled function finds SciPy's BLAS loaded without the scipy.linalg package
 (0.3 s a process), computes with it as before, and the package imports as usual afterwards; cached functions load
-without numba's typing registries, and a function compiled afterwards types and runs as ever."""
+without numba's typing registries, and a function compiled afterwards types and runs as ever. With numba's JIT
+(FCSIM_AOT=0): the ahead-of-time build is tests/test_aot.py's."""
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
+
+JIT = {**os.environ, "FCSIM_AOT": "0"}
 
 CODE = """
 import sys
@@ -25,7 +29,8 @@ print(loaded_without_package, np.allclose(torque, expected, rtol=0, atol=1e-15),
 
 
 def test_blas_is_loaded_alone_and_scipy_linalg_still_imports() -> None:
-    out = subprocess.run([sys.executable, "-c", CODE], capture_output=True, text=True, timeout=300, check=True)
+    out = subprocess.run([sys.executable, "-c", CODE], capture_output=True, text=True, timeout=300, check=True,
+                         env=JIT)
     assert out.stdout.split() == ["True", "True", "True", "8.0"], out.stdout + out.stderr
 
 
@@ -50,8 +55,9 @@ print(jit.defer_typing_refresh(), sum(loaded_from_cache.values()) > 0, typing_lo
 def test_cached_functions_load_without_the_typing_registries_and_a_later_compile_still_types() -> None:
     warm = subprocess.run([sys.executable, "-c", "from fcsim.physics import dynamics; import numpy as np; "
                            "dynamics.rotation_matrix(np.array([1.0, 0.0, 0.0, 0.0]))"], capture_output=True,
-                          text=True, timeout=300, check=True)  # the cache holds rotation_matrix now, if it did not
-    out = subprocess.run([sys.executable, "-c", DEFERRED], capture_output=True, text=True, timeout=300, check=True)
+                          text=True, timeout=300, check=True, env=JIT)  # the cache holds rotation_matrix now
+    out = subprocess.run([sys.executable, "-c", DEFERRED], capture_output=True, text=True, timeout=300, check=True,
+                         env=JIT)
     applied, from_cache, registries_at_load, registries_after_compile, value_ok, compiled_ok = out.stdout.split()
     assert (applied, from_cache, value_ok, compiled_ok) == ("True", "True", "True", "True"), out.stdout + warm.stderr
     assert int(registries_at_load) < int(registries_after_compile), out.stdout  # typing refreshed by the compile

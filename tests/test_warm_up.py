@@ -2,27 +2,24 @@
 flight stalls a lockstep loop for seconds, and its peer then reports it lost (a fresh Docker image's vehicles did,
 at the effectiveness estimator's first window). Checked in a fresh interpreter: after the flight controller's
 prepare() and the physics process's warm-up, flights through every failure kind, both controllers, gusts, a
-take-off, landings and touchdowns add no compiled signature to any numba function of firmware_py or fcsim."""
+take-off, landings and touchdowns add no compiled signature to any numba function of firmware_py or fcsim. It runs
+with numba's JIT (FCSIM_AOT=0): where the ahead-of-time build is present nothing compiles at all, but a Docker
+image or a Dask worker without it compiles as here."""
 
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 
-from conftest import REPO
+from conftest import FLIGHTS_OF_EVERY_KIND, REPO
 
-PROBE = r"""
-import json, sys
-from dataclasses import replace
+PROBE = FLIGHTS_OF_EVERY_KIND + r"""
 from numba.core.registry import CPUDispatcher
-from fcsim.runner import run_scenario
-from fcsim.scenarios import SCENARIOS, Failure, Hold, Scenario
-from fcsim.physics.environment import Wind
 from fcsim.sitl.physics_process import warm_up
 from firmware_py.airframe import load_airframe
 from firmware_py.flight_controller import ControllerSettings, FlightController
-from firmware_py.motor_faults import MotorFailure
 
 def compiled():
     found = {}
@@ -38,24 +35,15 @@ for controller in ("lqi", "mpc"):
     FlightController(airframe, replace(ControllerSettings(), reduced_attitude=controller)).prepare()
 warm_up(airframe)
 before = compiled()
-detected = [Failure(0.5, (4,), False), Failure(0.5, (2, 4), False),
-            Failure(0.5, (2,), False, MotorFailure.PARTIAL, 0.5), Failure(0.5, (1,), False, MotorFailure.PARTIAL, 0.3)]
-for failure in detected:
-    for controller in ("lqi", "mpc"):
-        run_scenario(Scenario("warm", "", 2.0, (failure, Hold(0.5))), controller=controller, seed=1)
-for kind in (MotorFailure.STUCK, MotorFailure.GARBAGE, MotorFailure.SLOW, MotorFailure.DELAYED,
-             MotorFailure.INTERMITTENT):
-    run_scenario(Scenario("warm", "", 2.0, (Failure(0.5, (3,), False, kind), Hold(0.5))), seed=1)
-run_scenario(Scenario("gusty", "", 1.0, (Hold(0.5),), wind=Wind((2.0, 0.0, 0.0), 1.0)), seed=1)
-run_scenario(SCENARIOS["takeoff-land"])
-run_scenario(SCENARIOS["land-case1"])
+fly_every_kind()
 after = compiled()
 print(json.dumps({name: [before.get(name, 0), n] for name, n in after.items() if n != before.get(name, 0)}))
 """
 
 
 def test_a_flight_compiles_nothing_the_warm_ups_did_not() -> None:
-    result = subprocess.run([sys.executable, "-c", PROBE], cwd=REPO, capture_output=True, text=True, timeout=600)
+    result = subprocess.run([sys.executable, "-c", PROBE], cwd=REPO, capture_output=True, text=True, timeout=600,
+                            env={**os.environ, "FCSIM_AOT": "0"})
     assert result.returncode == 0, result.stderr
     new = json.loads(result.stdout.strip().splitlines()[-1])
     assert new == {}, f"compiled in flight (signatures before -> after the flights): {new}"

@@ -80,7 +80,7 @@ def pack_params(airframe: Airframe, drag_n_s_m: float = 0.0) -> np.ndarray:
     return k
 
 
-@njit(cache=True)
+@njit(cache=True, aot="f8[::1]")
 def rotation_matrix(q: np.ndarray) -> np.ndarray:
     """Body->world rotation matrix of a unit quaternion (w, x, y, z)."""
     w, x, y, z = q[0], q[1], q[2], q[3]
@@ -112,7 +112,7 @@ def foot_position_body(i: int, k: np.ndarray) -> tuple[float, float, float]:
     return 0.0 - cx, -ell - cy, z
 
 
-@njit(cache=True)
+@njit(cache=True, aot="f8[::1], f8[::1], f8[::1], f8[::1], f8[::1]")
 def derivative(
     x: np.ndarray, thrust: np.ndarray, lam: np.ndarray, k: np.ndarray, wind: np.ndarray
 ) -> np.ndarray:
@@ -294,7 +294,7 @@ def integrate(
 AIRBORNE_HEIGHT_M = 0.01
 
 
-@njit(cache=True)
+@njit(cache=True, aot="f8[::1], f8[::1], f8[::1], f8[::1], f8[::1], f8, i8, b1, f8[::1], f8[::1]")
 def integrate_until_touchdown(
     x: np.ndarray,
     cmd: np.ndarray,
@@ -330,7 +330,7 @@ def integrate_until_touchdown(
     return steps, False, airborne
 
 
-@njit(cache=True)
+@njit(cache=True, aot="f8[::1], f8[::1]")
 def lowest_foot_height(x: np.ndarray, k: np.ndarray) -> float:
     """Height of the lowest foot above the ground plane z = 0 (m); negative while compressing the ground."""
     R = rotation_matrix(x[6:10])
@@ -347,7 +347,7 @@ READINGS_SIZE = 20
 READINGS = (slice(0, 3), slice(3, 6), slice(6, 10), slice(10, 13), slice(13, 16), slice(16, 20))
 
 
-@njit(cache=True)
+@njit(cache=True, aot="f8[::1], f8[::1], f8[::1], f8[::1], f8[::1], f8[::1], f8[::1]")
 def sensor_readings(x, lam, k, wind, normals, sigma, out):
     """Noisy sensor readings of the state into `out`, one (READINGS_SIZE,) array laid out as READINGS: position (m,
     world), velocity (m/s, world), attitude (unit quaternion), gyro (rad/s, body), accelerometer (m/s^2, body),

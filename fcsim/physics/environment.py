@@ -94,7 +94,7 @@ class GustProcess:
         self._dt, self._a, self._b = math.nan, 0.0, 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, aot="f8[::1], f8, f8, f8[::1], f8[::1], f8[::1]")
 def _gust_step(state, a, b, normals, mean, wind):
     """One step of the gust process in place, state = a state + b normals, and wind = mean + state (m/s, world):
     numpy's element-wise arithmetic, compiled (three numpy calls on 3-vectors cost more than the step)."""

@@ -50,7 +50,7 @@ def log(msg: str) -> None:
 
 
 def warm_up(airframe) -> None:
-    """Load the compiled physics (gusts and sensor noise on), and a world tick's log row and state checks, once
+    """Load the compiled physics (gusts and sensor noise on), and a world tick logged and not (a service), once
     before the first frame, so tick 0 -> 1 takes no longer than any other (on a fresh machine numba compiles here,
     and the flight controller would report a silent physics)."""
     from fcsim.physics.environment import TYPICAL_NOISE, Wind
@@ -65,7 +65,10 @@ def warm_up(airframe) -> None:
         sim.advance(np.zeros(4), CONTROL_PERIOD_S)
         if sim.touchdowns:
             break
-    ScenarioWorld(service_scenario(), airframe, 0, "lqi").after_tick(0.0, ActuatorFrame(0), last=False)
+    for record in (True, False):  # a tick of a logged world and of a service's (no log: state_checks alone)
+        world = ScenarioWorld(service_scenario(), airframe, 0, "lqi")
+        world.record = record
+        world.after_tick(0.0, ActuatorFrame(0), last=False)
 
 
 class PhysicsProcess:

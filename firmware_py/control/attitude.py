@@ -26,7 +26,7 @@ class AttitudeGains:
     max_tilt_rad: float = math.radians(40.0)
 
 
-@njit(cache=True)
+@njit(cache=True, aot="f8[::1], f8[::1]")
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
@@ -39,7 +39,7 @@ def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     return R
 
 
-@njit(cache=True)
+@njit(cache=True, aot="f8[::1], f8[:, ::1]")
 def quat_to_matrix_into(q: np.ndarray, R: np.ndarray) -> None:
     """quat_to_matrix written into R (3, 3) in place: a caller keeping one matrix makes no array per tick."""
     w, x, y, z = q[0], q[1], q[2], q[3]
@@ -188,7 +188,8 @@ def _mix_demand(thrust_n, torque, yaw_rate, constants, lam):
     return _mix(thrust_n, torque[0], torque[1], torque[2] + yaw_drag * yaw_rate, ell, kd, lo, hi, lam)
 
 
-@njit(cache=True)
+@njit(cache=True, aot="f8[:, ::1], f8[::1], f8[::1], f8, f8[:, ::1], f8[::1], f8[::1], f8, f8[::1], f8[::1], "
+                      "f8[::1], f8[::1]")
 def _nominal_thrusts(R, rate, force, yaw, inertia, k_R, k_w, max_tilt_rad, mix_constants, lam, thrust, n_body):
     """AttitudeController.thrusts into `thrust` (4,) and `n_body` (3,); mix_constants: Mixer.constants."""
     direction = limit_tilt(force, max_tilt_rad)

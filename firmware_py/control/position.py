@@ -115,7 +115,7 @@ def thrust_vector(accel_world: np.ndarray, mass_kg: float) -> np.ndarray:
     return f
 
 
-@njit(cache=True)
+@njit(cache=True, aot="f8[::1], f8[::1], f8[::1], f8[::1], f8[::1], f8, f8, f8, f8[::1], f8, f8[::1]")
 def _force(pos, vel, target, vff, integral, dt, kp, kv, p, mass_kg, out):
     """thrust_vector of _acceleration into `out` (3,), in one compiled call."""
     out[:] = thrust_vector(_acceleration(pos, vel, target, vff, integral, dt, kp, kv, p), mass_kg)

@@ -104,7 +104,8 @@ def _reduced_state(R, rate, n_world, fmag, min_axis_z, s_bar, thrust_bar, f_est,
     return x, n_b, f_nom
 
 
-@njit(cache=True)
+@njit(cache=True, aot="f8[:, ::1], f8[::1], f8[::1], f8[::1], b1, f8, f8, f8, f8[::1], f8[::1], f8[::1], i8[::1], "
+                      "f8[::1]")
 def _observe(R, rate, force_world, previous, has_previous, max_tilt_rad, max_step_rad, min_axis_z, s_bar,
              thrust_bar, f_est, running, z):
     """One tick's view of the design model: the desired direction n (world, slewed), the state x, n in body
@@ -214,7 +215,7 @@ def _allocate(f_nom, delta, pair_a, pair_b, opposite, lo, hi):
     return cmd, saturated
 
 
-@njit(cache=True)
+@njit(cache=True, aot="f8[::1], f8[::1], f8[:, ::1], i8, i8, i8, f8, f8, f8[::1], f8[::1], i8[::1], f8, f8[::1], f8")
 def _actuate(f_nom, u, T, pair_a, pair_b, opposite, lo, hi, x, z, integrated, dt, f_est, lag):
     """Rotor commands (N) for the input u (dF = T u about f_nom, see _allocate); the integrators z advance
     unless the commands saturated, and the motor-lag model f_est (N) follows the commands (both in place).
@@ -246,7 +247,8 @@ def state_views(state, n_integrators, n_inputs):
 _state_views = njit(cache=True)(state_views)
 
 
-@njit(cache=True)
+@njit(cache=True, aot="f8[:, ::1], f8[::1], f8[::1], f8[::1], f8[::1], f8[:, ::1], f8[:, ::1], i8[::1], i8, i8, "
+                      "i8, f8[::1], f8[::1], f8[::1]")
 def _lqi_step(R, rate, force_world, constants, reference, K_neg, T, layout, pair_a, pair_b, opposite, state,
               n_body_out, cmd_out):
     """One LQI tick in one compiled call: _observe, u = K_neg x, _actuate. reference: the operating point's s̄ and
