@@ -26,6 +26,7 @@ and numba, when it is imported, loads cached functions without refreshing its ty
 
 from __future__ import annotations
 
+import enum
 import functools
 import hashlib
 import importlib
@@ -40,13 +41,23 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-__all__ = ["njit", "ArgType", "parse_arguments", "registry", "mode", "use_numba", "switched_by", "import_blas_alone",
-           "defer_typing_refresh", "AOT_MODULE", "MODE_ENV", "ROOT", "source_digests"]
+__all__ = ["njit", "Mode", "ArgType", "parse_arguments", "registry", "mode", "use_numba", "switched_by",
+           "import_blas_alone", "defer_typing_refresh", "AOT_MODULE", "MODE_ENV", "ROOT", "source_digests"]
 
 AOT_MODULE = "firmware_py_aot"
 MODE_ENV = "FCSIM_AOT"  # "0": numba only; "check": the built functions behind an argument check; unset: the build
 ROOT = Path(__file__).resolve().parent.parent  # holds firmware_py/ and fcsim/; manifests name sources relative to it
 BLAS_MODULE = "scipy.linalg.cython_blas"
+
+
+
+class Mode(enum.Enum):
+    """What a process's compiled functions are."""
+
+    AOT = "aot"  # the built module's
+    CHECK = "check"  # the built module's, behind a check of every call's arguments (FCSIM_AOT=check)
+    JIT = "jit"  # numba's (no build, a stale one, FCSIM_AOT=0, or after use_numba)
+
 
 _DTYPES = {"f8": "float64", "i8": "int64", "b1": "bool"}
 _ARGUMENT = re.compile(r"\s*(f8|i8|b1)\s*(\[[^\]]*\])?\s*(,|$)")
@@ -137,12 +148,12 @@ def registry() -> tuple[CompiledFunction, ...]:
     return tuple(_REGISTRY)
 
 
-def mode() -> str:
-    """'aot', 'check' or 'jit': what this process's compiled functions are (after use_numba: 'jit' for the
-    functions numba compiles then, the built ones already bound elsewhere stay built)."""
+def mode() -> Mode:
+    """What this process's compiled functions are (after use_numba: JIT for the functions numba compiles then; the
+    built ones already bound elsewhere stay built)."""
     if _switched_by is not None or _built_module() is None:
-        return "jit"
-    return "check" if os.environ.get(MODE_ENV) == "check" else "aot"
+        return Mode.JIT
+    return Mode.CHECK if os.environ.get(MODE_ENV) == Mode.CHECK.value else Mode.AOT
 
 
 def switched_by() -> str | None:
@@ -182,8 +193,11 @@ def _built_module() -> Any:
             if spec is not None and spec.origin:
                 reason = _stale_reason(Path(spec.origin).with_name(AOT_MODULE + ".json"))
                 if reason is None:
-                    _built = importlib.import_module(AOT_MODULE)
-                else:
+                    try:
+                        _built = importlib.import_module(AOT_MODULE)
+                    except ImportError as exc:  # built for another interpreter or numpy, damaged
+                        reason = f"{spec.origin} does not load ({exc})"
+                if reason is not None:
                     print(f"fcsim: {reason}: numba compiles instead (make rebuilds it: python -m fcsim.aot)",
                           file=sys.stderr)
     return _built
@@ -210,7 +224,7 @@ def _bind(entry: CompiledFunction) -> Any:
     compiled = getattr(built, entry.export_name, None) if entry.arguments is not None else None
     if compiled is None:
         return _StandIn(entry)
-    if os.environ.get(MODE_ENV) == "check":
+    if os.environ.get(MODE_ENV) == Mode.CHECK.value:
         return _checked(entry, compiled)
     return compiled
 

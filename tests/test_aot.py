@@ -41,7 +41,7 @@ warm_up(airframe)
 fly_every_kind()
 cases = expand(load_spec({str(SMOKE_SPEC)!r}))
 rows = [fly_case(case) for case in cases[::6]]  # upsets, wind, gusts and model mismatch among them
-print(json.dumps({{"mode": jit.mode(), "numba": "numba" in sys.modules, "switched_by": jit.switched_by(),
+print(json.dumps({{"mode": jit.mode().value, "numba": "numba" in sys.modules, "switched_by": jit.switched_by(),
                   "cases": len(rows),
                   "errors": [row["outcome"] for row in rows if row["outcome"] == "ERROR"]}}))
 """
@@ -58,7 +58,7 @@ for rotors, controller in (((4,), "lqi"), ((2, 4), "mpc"), ((), "lqi")):
     run = run_scenario(Scenario("same", "", 2.0, failures + (Hold(0.5),), wind=Wind((1.0, 0.5, 0.0), 0.8)),
                        controller=controller, seed=3)
     digest.update(run.log.data.tobytes())
-print(json.dumps({"mode": jit.mode(), "digest": digest.hexdigest(), "outcome": str(run.outcome)}))
+print(json.dumps({"mode": jit.mode().value, "digest": digest.hexdigest(), "outcome": str(run.outcome)}))
 """
 
 
@@ -158,3 +158,13 @@ def test_the_sitl_processes_fly_on_the_build_as_declared(monkeypatch: pytest.Mon
         v.wait_disarmed(60)
         log = sitl.log_path.read_text()
     assert "ahead-of-time" not in log and "numba" not in log and "Traceback" not in log, log[-3000:]
+
+
+@needs_build
+def test_a_damaged_build_is_not_run(tmp_path: Path) -> None:
+    origin = Path(BUILT.origin)
+    (tmp_path / origin.name).write_bytes(b"\x7fELF and then nothing a loader can use")
+    shutil.copyfile(origin.with_name(f"{AOT_MODULE}.json"), tmp_path / f"{AOT_MODULE}.json")
+    damaged = _python(SAME_FLIGHTS, PYTHONPATH=str(tmp_path))
+    assert damaged["mode"] == "jit" and "does not load" in damaged["stderr"], damaged["stderr"][-2000:]
+    assert damaged["digest"] == _python(SAME_FLIGHTS)["digest"]
