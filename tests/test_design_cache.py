@@ -95,6 +95,19 @@ def test_the_key_changes_with_the_airframe_and_the_settings(cache: Path) -> None
     assert len(list(cache.glob("*.pickle"))) == 3 * 6
 
 
+def test_the_key_changes_with_the_blas_kernels(cache: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Kernels for another CPU round differently (firmware_py/numerics.py): a process that pinned others, or none (a
+    script importing fcsim without fcsim.cli), designs other controllers, and must not hand them to a pinned one."""
+    library("mueller2014").design_all()
+    monkeypatch.setenv("OPENBLAS_CORETYPE", "Sandybridge")
+    design_cache.code_fingerprint.cache_clear()
+    try:
+        library("mueller2014").design_all()
+    finally:
+        design_cache.code_fingerprint.cache_clear()
+    assert len(list(cache.glob("*.pickle"))) == 2 * 6
+
+
 def test_a_damaged_file_is_designed_again_and_replaced(cache: Path) -> None:
     library().get(frozenset({4}))
     (stored,) = cache.glob("*.pickle")

@@ -7,8 +7,9 @@ One file per failure case's design: the designed controller (pickled, reset, as 
 says why the case has none), or a relaxed hover alone (the one a run's report shows: hover.cached_relaxed_hover),
 under a name that is the SHA-256 of everything it depends on: the airframe's values, the controller settings, the
 tick, the rotors lost, the bytes of the modules that design and run it (firmware_py/control/*.py and the airframe,
-units and frames modules) and the versions of Python, numpy, scipy and osqp. Any change of any of these is another
-name, so a stored design is always the one a fresh design would give, bit for bit.
+units and frames modules), the versions of Python, numpy, scipy and osqp, and the BLAS kernels pinned
+(OPENBLAS_CORETYPE). Any change of any of these is another name, so a stored design is always the one a fresh design
+would give, bit for bit.
 
 Where: $FCSIM_CACHE_DIR/designs, else $XDG_CACHE_HOME/fcsim/designs (~/.cache/fcsim/designs); FCSIM_CACHE_DIR=off
 turns the cache off. The directory and every file in it must belong to this user and be writable by it alone (a
@@ -66,7 +67,10 @@ def code_fingerprint() -> str:
     for pattern in _SOURCES:
         for path in sorted(_PACKAGE.glob(pattern)):
             digest.update(path.relative_to(_PACKAGE).as_posix().encode() + b"\0" + path.read_bytes() + b"\0")
-    digest.update(f"{sys.version}|{numpy.__version__}|{scipy.__version__}|{osqp_version}".encode())
+    # The BLAS kernels round differently from one CPU type to the next (firmware_py/numerics.py): a design made with
+    # the host's own kernels (a script that did not pin them) is another design than the pinned one.
+    kernels = os.environ.get("OPENBLAS_CORETYPE", "host")
+    digest.update(f"{sys.version}|{numpy.__version__}|{scipy.__version__}|{osqp_version}|{kernels}".encode())
     return digest.hexdigest()
 
 
