@@ -73,10 +73,14 @@ def vehicle(sitl: RunningSitl) -> RunningSitl:
 # through the two processes is compared bit for bit with in-process in tests/test_sitl.py).
 @pytest.mark.parametrize("case", [1, 2])
 def test_fly_paper_reproduces_the_in_process_score(case: int, vehicle: RunningSitl, flights) -> None:
-    """The paper's scenario over MAVLink, scored from telemetry alone, within 10 % of in-process."""
+    """The paper's scenario over MAVLink, scored from telemetry alone, within 10 % of in-process. Both of case 2's
+    rotors fail in one command (--mask), as in-process: two commands arrive some ticks apart, more on a loaded machine
+    at --speed 4, and rotor 4 failing 50 ms after rotor 2 alone raises the in-process MSE3 by 5 % (0.1419 -> 0.149);
+    with the suite's other worker flying beside it the gap once took the MAVLink flight 10.3 % over."""
     from fcsim.metrics import score
 
-    result = run_script("fly_paper", "--connect", vehicle.pymavlink_url, "--case", str(case), "--json")
+    mask = ("--mask",) if case == 2 else ()
+    result = run_script("fly_paper", "--connect", vehicle.pymavlink_url, "--case", str(case), "--json", *mask)
     assert result.returncode == EXIT_OK, explain(result)
     flown = json.loads(result.stdout)
     reference = score(flights(f"paper-case{case}", "lqi").log)
