@@ -93,7 +93,9 @@ def test_fly_paper_reproduces_the_in_process_score(case: int, vehicle: RunningSi
         assert abs(flown[f"mse_{axis}_m2"] - getattr(reference, f"mse_{axis}")) < 0.02, (axis, flown)
     assert flown["verdict"] == "PASS" and flown["disarmed"]
     assert 0.0 < flown["max_deviation_after_failure_m"] < 0.5
-    assert flown["telemetry_rate_hz"] > 80.0  # SET_MESSAGE_INTERVAL 100 Hz was honoured
+    # SET_MESSAGE_INTERVAL 100 Hz was honoured (the default is 30 Hz). Not nearer 100: at --speed 4 that is 400
+    # datagrams a wall second, and a script descheduled by a loaded host loses some (74.6 Hz seen, steal at 15 %).
+    assert flown["telemetry_rate_hz"] > 60.0
     lost = "rotor 4" if case == 1 else "rotor 2"
     assert any(lost in text for text in flown["failure_texts"]), flown["failure_texts"]
     # Each command on the vehicle's clock: never early, and late only by the time the script was off the CPU.
