@@ -25,7 +25,7 @@ BUILT = importlib.util.find_spec(AOT_MODULE)
 needs_build = pytest.mark.skipif(BUILT is None, reason=f"{AOT_MODULE} is not built (make builds it: a C compiler)")
 
 EVERY_KIND_CHECKED = FLIGHTS_OF_EVERY_KIND + f"""
-from dataclasses import replace as _replace
+import numpy as np
 from fcsim.campaign import load_spec
 from fcsim.campaign.flight import fly_case
 from fcsim.campaign.spec import expand
@@ -33,12 +33,27 @@ from fcsim.sitl.physics_process import warm_up
 from firmware_py import jit
 from firmware_py.airframe import load_airframe
 from firmware_py.flight_controller import ControllerSettings, FlightController
+from firmware_py.commander import AttitudeTarget
+from firmware_py.script import CommandScript
+from fcsim.runner import ScenarioWorld
+from fcsim.scenarios import controller_commands
 
 airframe = load_airframe("mueller2014")
 for controller in ("lqi", "mpc"):
-    FlightController(airframe, _replace(ControllerSettings(), reduced_attitude=controller)).prepare()
+    FlightController(airframe, replace(ControllerSettings(), reduced_attitude=controller)).prepare()
 warm_up(airframe)
 fly_every_kind()
+run_scenario("paper-case1", settings=replace(ControllerSettings(), detect_failures=False))  # no detector
+attitude = Scenario("attitude", "", 1.0, ())  # hover, then an offboard attitude target
+world = ScenarioWorld(attitude, airframe, seed=0, controller="lqi")
+fc, script = FlightController(airframe), CommandScript(controller_commands(attitude))
+for k in range(500):
+    world.before_tick(k * 0.002)
+    script.apply_due(fc, k * 0.002)
+    if k == 10:
+        fc.offboard_attitude(AttitudeTarget((np.cos(0.02), 0.0, np.sin(0.02), 0.0), airframe.weight_n))
+    if world.after_tick(k * 0.002, fc.step(world.sim.sensor_frame(k)), last=k == 499):
+        break
 cases = expand(load_spec({str(SMOKE_SPEC)!r}))
 rows = [fly_case(case) for case in cases[::6]]  # upsets, wind, gusts and model mismatch among them
 print(json.dumps({{"mode": jit.mode().value, "numba": "numba" in sys.modules, "switched_by": jit.switched_by(),
@@ -93,8 +108,9 @@ def test_the_argument_check_takes_what_the_build_reads_and_nothing_else() -> Non
 
 @needs_build
 def test_flights_of_every_kind_call_the_build_only_as_declared_and_never_import_numba() -> None:
-    """Every failure kind, both controllers, gusts, take-off and landing, the SITL warm-ups and campaign cases,
-    with every call into the build checked against its declaration (FCSIM_AOT=check)."""
+    """Every failure kind, both controllers, gusts, take-off and landing, the SITL warm-ups, campaign cases, a
+    flight without the failure detector and one on an offboard attitude target, with every call into the build
+    checked against its declaration (FCSIM_AOT=check)."""
     out = _python(EVERY_KIND_CHECKED, **{MODE_ENV: "check"})
     assert out["mode"] == "check", out["stderr"][-2000:]
     assert out["switched_by"] is None and not out["numba"], f"numba was imported for {out['switched_by']}"
@@ -127,10 +143,9 @@ def test_a_build_whose_sources_changed_is_not_run(tmp_path: Path) -> None:
 def test_a_compiled_function_without_a_build_runs_through_numba() -> None:
     code = SAME_FLIGHTS.replace("digest = hashlib.sha256()", """
 import numpy as np
-from firmware_py.control.attitude import quat_to_matrix  # compiled code calls it; no built form
-angle = 0.4
-R = quat_to_matrix(np.array([np.cos(angle / 2), np.sin(angle / 2), 0.0, 0.0]))
-assert abs(R[2, 2] - np.cos(angle)) < 1e-15 and jit.switched_by() == "firmware_py.control.attitude.quat_to_matrix"
+from firmware_py.control.attitude import limit_tilt  # compiled code calls it; no built form
+n = limit_tilt(np.array([1.0, 0.0, 1.0]), 0.3)
+assert abs(n[2] - np.cos(0.3)) < 1e-15 and jit.switched_by() == "firmware_py.control.attitude.limit_tilt"
 digest = hashlib.sha256()""")
     switched = _python(code)
     assert switched["mode"] == "jit" and switched["outcome"] == "RunOutcome.COMPLETED"

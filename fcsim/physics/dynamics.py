@@ -275,7 +275,7 @@ def _rk4_step(
         x[13 + i] = c[i] * x[13 + i] + (1.0 - c[i]) * target[i]
 
 
-@njit(cache=True)
+@njit(cache=True, aot="f8[::1], f8[::1], f8[::1], f8[::1], f8[::1], f8, i8")
 def integrate(
     x: np.ndarray, cmd: np.ndarray, lam: np.ndarray, k: np.ndarray, wind: np.ndarray, dt: float, steps: int
 ) -> None:

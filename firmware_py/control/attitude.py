@@ -31,7 +31,7 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
-@njit(cache=True)
+@njit(cache=True, aot="f8[::1]")
 def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     """Body->world rotation matrix of a unit quaternion (w, x, y, z)."""
     R = np.empty((3, 3))

@@ -43,7 +43,7 @@ def _allocated_esc_thrust(kt, speeds, allocation):
 VALUE, BLEND, FLOOR_N, KT, MASS_KG = range(5)
 
 
-@njit(cache=True)
+@njit(cache=True, aot="f8[::1], f8, f8[::1], f8[::1]")
 def efficiency_step(state, specific_force_z_m_s2, speeds, allocation):
     """One judged tick of the estimate in `state` (ThrustEfficiency.state, in place): ESC speeds (rad/s), the
     accelerometer along body z (m/s^2), the effectiveness each rotor is allocated with."""
