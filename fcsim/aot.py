@@ -16,6 +16,7 @@ import importlib
 import inspect
 import json
 import os
+import re
 import shutil
 import sys
 import sysconfig
@@ -34,7 +35,7 @@ def compiled_module_names() -> list[str]:
     names = []
     for package in PACKAGES:
         for path in sorted((jit.ROOT / package).rglob("*.py")):
-            if "firmware_py.jit import njit" in path.read_text():
+            if re.search(r"^from firmware_py\.jit import njit$", path.read_text(), re.MULTILINE):  # not this file
                 names.append(".".join(path.relative_to(jit.ROOT).with_suffix("").parts))
     return names
 
